@@ -1,0 +1,29 @@
+"""pdebact: spreading of non-motile bacteria on a hard agar plate.
+
+Continuum nutrient–bacteria models (NB, NBNL, sNB, sNBNL) on FiPy meshes, and an agent-based
+model of growing, dividing rod-shaped cells (package ``particles``).
+
+>>> import pdebact
+>>> scene = pdebact.load_scene("fisher-front", {"scene.t_end": 1.0})
+>>> result = pdebact.run(scene)            # doctest: +SKIP
+>>> result.observables["front_position"]   # doctest: +SKIP
+"""
+
+from .builder import build
+from .errors import DivergenceError, SceneError
+from .runner import RunResult, run
+from .scene import Scene, builtin_scenes, load_scene, scene_from_dict
+
+__version__ = "0.1.0"
+
+__all__ = [
+    "DivergenceError",
+    "RunResult",
+    "Scene",
+    "SceneError",
+    "build",
+    "builtin_scenes",
+    "load_scene",
+    "run",
+    "scene_from_dict",
+]

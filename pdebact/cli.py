@@ -1,0 +1,95 @@
+"""The ``pdebact`` command line: ``run``, ``scenes``.
+
+Exit status: 0 on success, 2 for a refused scene or bad arguments, 1 for a failed run.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from collections.abc import Sequence
+from pathlib import Path
+
+from .errors import SceneError
+
+
+def _parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(
+        prog="pdebact",
+        description="Spreading of non-motile bacteria: continuum and agent-based colony models.",
+    )
+    p.add_argument("--debug", action="store_true", help="show tracebacks")
+    sub = p.add_subparsers(dest="command", required=True)
+
+    r = sub.add_parser("run", help="run a scene (a TOML file or a built-in name)")
+    r.add_argument("scene", help="path of a scene file, or the name of a built-in scene")
+    r.add_argument("--out", help="output folder (default: runs/NAME-YYYYmmdd-HHMMSS)")
+    r.add_argument(
+        "--set",
+        dest="overrides",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="override a scene key, e.g. --set domain.nx=64 (repeatable); "
+        "--set effects.noise=false removes an effect",
+    )
+    r.add_argument("--overwrite", action="store_true", help="replace a run already in --out")
+    r.add_argument("--no-progress", action="store_true", help="no progress bar")
+    r.add_argument("--debug", action="store_true", help=argparse.SUPPRESS)
+
+    s = sub.add_parser("scenes", help="list the built-in scenes")
+    s.add_argument("--debug", action="store_true", help=argparse.SUPPRESS)
+    return p
+
+
+def _cmd_scenes() -> int:
+    from .scene import builtin_scenes, load_scene
+
+    for name in builtin_scenes():
+        scene = load_scene(name, check_memory=False)
+        d = scene.domain
+        effects = ", ".join(scene.effects) or "no effects"
+        print(f"{name:<16} {scene.kind:<10} {d.nx}x{d.ny}  t_end={scene.t_end:g}  [{effects}]")
+        if scene.description:
+            print(f"{'':<16} {scene.description}")
+    return 0
+
+
+def _cmd_run(args: argparse.Namespace) -> int:
+    from .runner import prepare_out, run
+    from .scene import load_scene
+
+    scene = load_scene(args.scene, overrides=args.overrides)
+    out = args.out or Path("runs") / f"{scene.name}-{time.strftime('%Y%m%d-%H%M%S')}"
+    out = prepare_out(out, overwrite=args.overwrite)
+    result = run(scene, out=out, progress=False if args.no_progress else None, overwrite=True)
+    obs = result.observables
+    print(
+        f"{scene.name}: t = {scene.t_end:g} in {result.model.steps} steps, "
+        f"{result.wall_time:.1f} s; front at {obs['front_position'][-1]:.4g}, "
+        f"speed {obs['speed'][-1]:.4g}, roughness {obs['roughness'][-1]:.3g}"
+    )
+    print(f"wrote {out}/")
+    return 0
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point of the ``pdebact`` console script."""
+    args = _parser().parse_args(argv)
+    try:
+        if args.command == "scenes":
+            return _cmd_scenes()
+        return _cmd_run(args)
+    except SceneError as exc:
+        if args.debug:
+            raise
+        print(f"pdebact: error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("pdebact: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

@@ -1,0 +1,223 @@
+r"""Continuum nutrient–bacteria models (NB, NBNL, sNB, sNBNL) on a FiPy grid.
+
+Fields: bacteria :math:`\rho_B`, nutrient c, total :math:`\rho = \rho_B + c`. The model is
+assembled from the scene's effects (`pdebact.effects`) into a `ContinuumSpec`; a term exists only
+if its effect is in the scene.
+
+One step of length :math:`\Delta t` (operator splitting, DESIGN §2.2), in this order:
+
+1. **noise** (only with the ``noise`` effect): the exact Dornic step of
+   :math:`du/dt = \sigma\sqrt{u(1-u)}\,\eta` for :math:`u = \rho_B/\rho`, with :math:`\rho` fixed
+   (`pdebact.noise.demographic_step`). Both fields stay ≥ 0 and :math:`\rho` is untouched.
+2. **nutrient**, implicit: :math:`(c - c^{old})/\Delta t = D\nabla^2 c - \gamma\rho_B^{old} c`.
+   The consumption is implicit, so c ≥ 0 for any step. Values the linear solver leaves
+   slightly negative (at its tolerance) are set to 0 and the total is restored, so that
+   :math:`\sum V c + \Delta t\sum V\gamma\rho_B c = \sum V c^{old}` holds to round-off.
+3. **bacteria**, implicit diffusion with the explicit gain
+   :math:`T = \gamma\rho_B^{old} c^{new}` (exactly what step 2 removed):
+   :math:`(\rho_B - \rho_B^{old})/\Delta t = D_B\nabla^2\rho_B + T`, or
+   :math:`\nabla\cdot(D_B\,\max(c^{new}, 0)_{face}\nabla\rho_B) + T` with nonlinear diffusion.
+   The total is restored to :math:`\sum V(\rho_B^{old} + \Delta t\,T)` in the same way.
+
+With no-flux or periodic boundaries the diffusion operators conserve their field, so
+:math:`\int(\rho_B + c)\,d\Omega` is conserved to round-off whatever the solver tolerance.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from . import fvm
+from .noise import demographic_step, noise_sigma
+from .scene import Scene
+from .terms import Consumption, ContinuumSpec, Diffusion, Transfer
+
+
+def initial_fields(grid: fvm.Grid, C0: float, a: float, b: float) -> tuple[np.ndarray, np.ndarray]:
+    r"""The paper's initial condition, flat in FiPy order.
+
+    :math:`\rho_B = \tfrac12[1 - \tanh(a(y - b))]`, :math:`c = C_0(1 - \rho_B)`.
+    """
+    y = np.repeat(grid.y_centres(), grid.nx)
+    rho_b = 0.5 * (1.0 - np.tanh(a * (y - b)))
+    return rho_b, C0 * (1.0 - rho_b)
+
+
+def choose_linear_method(method: str, tolerance: float, sigma: float | None, dt: float) -> str:
+    r"""Resolve ``solver.method = "auto"`` to ``"lu"`` (direct) or ``"cg"`` (conjugate gradients).
+
+    An iterative solve leaves an error of about ``tolerance`` × the solution's norm in every
+    cell, of either sign. Ahead of a pulled front the true :math:`\rho_B` is exponentially small,
+    and the positive errors are seeds that grow at the rate :math:`\gamma C_0`: in a mean-field
+    run they ignite the plate ahead of the front (measured: a front speed 3.16 instead of 1.95 at
+    dx = 0.125, CG at tolerance 1e-10). A direct LU solve of these M-matrices with non-negative
+    right-hand sides adds and divides only non-negative numbers, so every cell keeps its relative
+    accuracy. With noise, the Dornic step removes any bacteria fraction far below its cut-off
+    :math:`1/\lambda = \sigma^2\Delta t/2` in the same step, so CG is safe when that cut-off is at
+    least 1000 × the tolerance. ``"auto"`` picks CG exactly then, and LU otherwise.
+    """
+    if method != "auto":
+        return method
+    if sigma is not None and 0.5 * sigma**2 * dt >= 1e3 * tolerance:
+        return "cg"
+    return "lu"
+
+
+def _restore_total(new: np.ndarray, target: float, weights: np.ndarray | None = None) -> float:
+    """Clip negatives to 0, scale so that ``sum(new·(1 + weights)) == target``; return k."""
+    np.maximum(new, 0.0, out=new)
+    total = new.sum() if weights is None else (new * (1.0 + weights)).sum()
+    if total > 0.0 and target > 0.0:
+        k = target / total
+        new *= k
+        return k
+    return 1.0
+
+
+class ContinuumModel:
+    """A continuum model built from a scene: its grid, fields, equations and noise.
+
+    Use `pdebact.build` to make one. ``spec`` lists the terms the scene asked for;
+    ``equations`` holds one `fvm.ImplicitEquation` per field that has terms (``"c"``,
+    ``"rho_b"``); ``noise_sigma`` is ``None`` without the noise effect.
+
+    The per-step order is in the module docstring.
+    """
+
+    def __init__(self, scene: Scene, spec: ContinuumSpec) -> None:
+        self.scene = scene
+        self.spec = spec
+        d = scene.domain
+        self.grid = fvm.rectangle(d.Lx, d.Ly, d.nx, d.ny, periodic_x=d.boundary == "periodic-x")
+        ini = scene.initial
+        rho_b, c = initial_fields(self.grid, ini.C0, ini.a, ini.b)
+        self._rho_b = fvm.cell_field(self.grid, "rho_B", rho_b)
+        self._c = fvm.cell_field(self.grid, "c", c)
+        self._transfer = fvm.cell_field(self.grid, "transfer", 0.0)
+        self.t = 0.0
+        self.steps = 0
+        self.noise_sigma: float | None = None
+        if spec.noise is not None:
+            self.noise_sigma = noise_sigma(spec.noise.mu, spec.noise.scaling, self.grid.cell_volume)
+        self.linear_method = choose_linear_method(
+            scene.solver.method, scene.solver.tolerance, self.noise_sigma, scene.dt
+        )
+        solver = fvm.SolverConfig(
+            scene.solver.tolerance, scene.solver.max_iterations, self.linear_method
+        )
+
+        self.gamma = 0.0
+        for term in spec.terms["c"]:
+            if isinstance(term, Consumption):
+                self.gamma = term.rate
+        self.equations: dict[str, fvm.ImplicitEquation] = {}
+        c_diff = [t for t in spec.terms["c"] if isinstance(t, Diffusion)]
+        if spec.terms["c"]:
+            self.equations["c"] = fvm.ImplicitEquation(
+                self._c,
+                diffusion=c_diff[0].coeff if c_diff else None,
+                sink=self.gamma * self._rho_b if self.gamma > 0 else None,
+                solver=solver,
+            )
+        b_diff = [t for t in spec.terms["rho_b"] if isinstance(t, Diffusion)]
+        has_transfer = spec.has("rho_b", Transfer)
+        if spec.terms["rho_b"]:
+            coeff = None
+            if b_diff:
+                term = b_diff[0]
+                coeff = term.coeff if term.weight is None else term.coeff * self._c.faceValue
+            self.equations["rho_b"] = fvm.ImplicitEquation(
+                self._rho_b,
+                diffusion=coeff,
+                source=self._transfer if has_transfer else None,
+                solver=solver,
+            )
+
+        self._rng = None
+        if spec.noise is not None:
+            (noise_seq,) = scene.rng_streams(1)
+            self._rng = np.random.default_rng(noise_seq)
+
+    # ------------------------------------------------------------------ state
+
+    @property
+    def rho_b(self) -> np.ndarray:
+        """Bacteria density, flat in FiPy order (a copy)."""
+        return fvm.values(self._rho_b)
+
+    @property
+    def c(self) -> np.ndarray:
+        """Nutrient concentration, flat in FiPy order (a copy)."""
+        return fvm.values(self._c)
+
+    @property
+    def rng(self) -> np.random.Generator | None:
+        """The noise generator (``None`` in a mean-field model)."""
+        return self._rng
+
+    def set_fields(self, rho_b: np.ndarray, c: np.ndarray) -> None:
+        """Replace both fields (flat arrays in FiPy order)."""
+        fvm.set_values(self._rho_b, np.asarray(rho_b, dtype=float))
+        fvm.set_values(self._c, np.asarray(c, dtype=float))
+
+    def solver_stats(self) -> dict[str, Any]:
+        """Linear solves and iterations so far, per equation."""
+        return {
+            k: {"solves": e.solves, "iterations": e.iterations} for k, e in self.equations.items()
+        }
+
+    # ------------------------------------------------------------------ stepping
+
+    def step(self, dt: float) -> None:
+        """Advance the fields by one step of length ``dt`` (order in the module docstring)."""
+        if self._rng is not None:
+            rho_b, c = demographic_step(self.rho_b, self.c, self.noise_sigma, dt, self._rng)
+            self.set_fields(rho_b, c)
+
+        rho_b_old = self.rho_b
+        gain = None  # Δt·T, what the nutrient lost to the bacteria
+        if "c" in self.equations:
+            c_old_total = self._c.value.sum()
+            c_new = self.equations["c"].solve(dt)
+            if self.gamma > 0:
+                weights = dt * self.gamma * rho_b_old
+                _restore_total(c_new, c_old_total, weights)
+                gain = weights * c_new
+            else:
+                _restore_total(c_new, c_old_total)
+            fvm.set_values(self._c, c_new)
+
+        if "rho_b" in self.equations:
+            target = rho_b_old.sum()
+            if gain is not None:
+                fvm.set_values(self._transfer, gain / dt)
+                target += gain.sum()
+            rho_b_new = self.equations["rho_b"].solve(dt)
+            _restore_total(rho_b_new, target)
+            fvm.set_values(self._rho_b, rho_b_new)
+        self.t += dt
+        self.steps += 1
+
+    def advance(self, t_target: float, dt: float | None = None, on_step=None) -> None:
+        """Step to ``t_target`` exactly, in equal steps no longer than ``dt``."""
+        dt = self.scene.dt if dt is None else dt
+        span = t_target - self.t
+        if span <= 0:
+            return
+        n = max(1, int(np.ceil(span / dt - 1e-9)))
+        h = span / n
+        for _ in range(n):
+            self.step(h)
+            if on_step is not None:
+                on_step(h)
+        self.t = float(t_target)
+
+
+def build_continuum(scene: Scene, effects: list) -> ContinuumModel:
+    """Assemble a continuum model from the scene's effect objects."""
+    spec = ContinuumSpec()
+    for effect in effects:
+        effect.contribute(spec)
+    return ContinuumModel(scene, spec)

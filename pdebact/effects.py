@@ -1,0 +1,144 @@
+r"""The registry of physical effects: one small class per effect, per kind of scene.
+
+A scene lists effects under ``[effects.NAME]``; `pdebact.build` assembles the model from exactly
+those. Each effect class declares its parameters (a schema of `Param`), the effects it needs, and
+what it adds to the model.
+
+Continuum effects (fields :math:`\rho_B` bacteria, c nutrient):
+
+========================  =====================================================================
+``nutrient_diffusion``    :math:`\partial_t c \mathrel{+}= D\nabla^2 c`
+``bacteria_diffusion``    :math:`\partial_t\rho_B \mathrel{+}= D_B\nabla^2\rho_B`, or with
+                          ``nonlinear = true`` :math:`D_B\nabla\cdot(c\nabla\rho_B)`
+``growth``                :math:`\partial_t c \mathrel{-}= \gamma\rho_B c`,
+                          :math:`\partial_t\rho_B \mathrel{+}= \gamma\rho_B c`
+``noise``                 :math:`\mu\sqrt{\rho_B c}\,\eta` moved from c to :math:`\rho_B`
+========================  =====================================================================
+"""
+
+from __future__ import annotations
+
+from typing import Any, ClassVar
+
+from .params import Param
+from .terms import Consumption, ContinuumSpec, DemographicNoise, Diffusion, Transfer
+
+_REGISTRY: dict[str, dict[str, type[Effect]]] = {}
+
+
+class Effect:
+    """Base class of an effect. Subclasses set `name`, `kind`, `params` and `requires`."""
+
+    name: ClassVar[str]
+    kind: ClassVar[str]
+    params: ClassVar[dict[str, Param]] = {}
+    requires: ClassVar[tuple[str, ...]] = ()
+
+    def __init__(self, **values: Any) -> None:
+        self.values = dict(values)
+
+    def __getattr__(self, item: str) -> Any:
+        try:
+            return self.__dict__["values"][item]
+        except KeyError:
+            raise AttributeError(item) from None
+
+    def __repr__(self) -> str:
+        args = ", ".join(f"{k}={v!r}" for k, v in self.values.items())
+        return f"{type(self).__name__}({args})"
+
+    def contribute(self, spec: Any) -> None:  # pragma: no cover - abstract
+        """Add this effect's terms to a model specification."""
+        raise NotImplementedError
+
+
+def register(cls: type[Effect]) -> type[Effect]:
+    """Class decorator: add an effect class to the registry of its kind."""
+    table = _REGISTRY.setdefault(cls.kind, {})
+    if cls.name in table:
+        raise ValueError(f"effect {cls.kind}/{cls.name} registered twice")
+    table[cls.name] = cls
+    return cls
+
+
+def effects_for(kind: str) -> dict[str, type[Effect]]:
+    """The registered effect classes of one kind of scene, by name."""
+    return dict(_REGISTRY.get(kind, {}))
+
+
+# --------------------------------------------------------------------------- continuum effects
+
+
+@register
+class NutrientDiffusion(Effect):
+    r"""Nutrient diffusion :math:`D\nabla^2 c`, implicit (backward Euler)."""
+
+    name = "nutrient_diffusion"
+    kind = "continuum"
+    params = {"D": Param("float", bound="positive", doc="nutrient diffusivity, length²/time")}
+
+    def contribute(self, spec: ContinuumSpec) -> None:
+        spec.add("c", Diffusion(self.D))
+
+
+@register
+class BacteriaDiffusion(Effect):
+    r"""Bacteria diffusion :math:`D_B\nabla^2\rho_B`, or :math:`D_B\nabla\cdot(c\nabla\rho_B)`.
+
+    The nonlinear form is the mass-consistent one in :math:`(\rho_B, c)`: the bacteria flux
+    :math:`D_B c\nabla\rho_B` appears in the equations of both :math:`\rho_B` and
+    :math:`\rho = \rho_B + c` (the paper writes :math:`D_B\nabla^2\rho_B` in the equation of
+    :math:`\rho`, which would let c gain the difference).
+    """
+
+    name = "bacteria_diffusion"
+    kind = "continuum"
+    params = {
+        "D_B": Param("float", bound="positive", doc="bacteria diffusivity, length²/time"),
+        "nonlinear": Param("bool", default=False, doc="true: D_B div(c grad rho_B)"),
+    }
+
+    def contribute(self, spec: ContinuumSpec) -> None:
+        spec.add("rho_b", Diffusion(self.D_B, weight="c" if self.nonlinear else None))
+
+
+@register
+class Growth(Effect):
+    r"""Growth on the nutrient: :math:`\gamma\rho_B c` moved from c to :math:`\rho_B`.
+
+    The loss of c is implicit in c (c stays non-negative for any dt); the bacteria gain exactly
+    what the nutrient lost, explicitly, so that :math:`\int(\rho_B + c)` is conserved.
+    """
+
+    name = "growth"
+    kind = "continuum"
+    params = {
+        "gamma": Param("float", bound="positive", doc="growth rate per unit nutrient, 1/time")
+    }
+
+    def contribute(self, spec: ContinuumSpec) -> None:
+        spec.add("c", Consumption(self.gamma, by="rho_b"))
+        spec.add("rho_b", Transfer(source="c"))
+
+
+@register
+class Noise(Effect):
+    r"""Demographic noise :math:`\mu\sqrt{\rho_B c}\,\eta` (explicit Dornic split step).
+
+    ``scaling = "lattice"`` uses :math:`\sigma = \mu` per grid cell, as the paper does;
+    ``"continuum"`` uses :math:`\sigma^2 = \mu^2/V_{cell}`, the grid-independent discretisation
+    of white noise.
+    """
+
+    name = "noise"
+    kind = "continuum"
+    requires = ("growth",)
+    params = {
+        "mu": Param("float", bound="positive", doc="noise strength"),
+        "scaling": Param(
+            "str", default="lattice", choices=("lattice", "continuum"), doc="per-cell convention"
+        ),
+    }
+
+    def contribute(self, spec: ContinuumSpec) -> None:
+        spec.noise = DemographicNoise(self.mu, self.scaling)

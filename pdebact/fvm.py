@@ -1,0 +1,168 @@
+"""The thin snake_case layer over FiPy: meshes, cell fields, implicit equations, the linear solver.
+
+Nothing outside this module touches FiPy's camelCase API, its ``hasOld``/``updateOld``
+bookkeeping or its solver classes. The linear solver is chosen in one place,
+`make_linear_solver`, so that a faster solver layer can replace it.
+"""
+
+from __future__ import annotations
+
+import warnings
+from dataclasses import dataclass
+
+import numpy as np
+
+with warnings.catch_warnings():
+    # FiPy 4.0.3 imports numpy.core, deprecated in numpy 2: silence that one warning only.
+    warnings.filterwarnings("ignore", category=DeprecationWarning)
+    import fipy as fp
+    from fipy.solvers.scipy import LinearCGSolver, LinearLUSolver
+
+
+@dataclass(frozen=True)
+class Grid:
+    """A rectangular grid of ``nx × ny`` cells over ``[0, Lx] × [0, Ly]`` and its FiPy mesh.
+
+    Cell arrays are flat in FiPy's order, x fastest: ``field.reshape(ny, nx)[j, i]`` is the cell
+    at ``x = (i + ½) dx``, ``y = (j + ½) dy``.
+    """
+
+    Lx: float
+    Ly: float
+    nx: int
+    ny: int
+    periodic_x: bool
+    mesh: object
+
+    @property
+    def dx(self) -> float:
+        return self.Lx / self.nx
+
+    @property
+    def dy(self) -> float:
+        return self.Ly / self.ny
+
+    @property
+    def cell_volume(self) -> float:
+        """Area of one cell (all cells are equal)."""
+        return self.dx * self.dy
+
+    @property
+    def n_cells(self) -> int:
+        return self.nx * self.ny
+
+    def x_centres(self) -> np.ndarray:
+        return (np.arange(self.nx) + 0.5) * self.dx
+
+    def y_centres(self) -> np.ndarray:
+        return (np.arange(self.ny) + 0.5) * self.dy
+
+
+def rectangle(Lx: float, Ly: float, nx: int, ny: int, periodic_x: bool = False) -> Grid:
+    """A uniform rectangular grid: no-flux (Neumann) sides, or periodic left-right."""
+    dx, dy = Lx / nx, Ly / ny
+    if periodic_x:
+        mesh = fp.PeriodicGrid2DLeftRight(dx=dx, dy=dy, nx=nx, ny=ny)
+    else:
+        mesh = fp.Grid2D(dx=dx, dy=dy, nx=nx, ny=ny)  # a UniformGrid2D for scalar dx, dy
+    return Grid(float(Lx), float(Ly), int(nx), int(ny), bool(periodic_x), mesh)
+
+
+def cell_field(grid: Grid, name: str, value: np.ndarray | float) -> object:
+    """A FiPy cell variable on ``grid`` holding ``value``."""
+    return fp.CellVariable(mesh=grid.mesh, name=name, value=value)
+
+
+def values(var: object) -> np.ndarray:
+    """The cell values of a FiPy variable as a float64 numpy array (a copy)."""
+    return np.array(var.value, dtype=float)
+
+
+def set_values(var: object, array: np.ndarray) -> None:
+    """Overwrite the cell values of a FiPy variable."""
+    var.setValue(array)
+
+
+@dataclass(frozen=True)
+class SolverConfig:
+    """Linear-solver settings: conjugate gradients to ``tolerance`` × the initial residual."""
+
+    tolerance: float = 1e-10
+    max_iterations: int = 5000
+    method: str = "cg"
+
+
+def make_linear_solver(config: SolverConfig) -> object:
+    """The one place where the FiPy linear solver is chosen.
+
+    Every implicit system here is symmetric positive definite (5-point diffusion with symmetric
+    face coefficients plus a non-negative diagonal), so conjugate gradients apply. The criterion
+    is the residual relative to the initial residual, with an explicit tolerance: FiPy 4's default
+    (tolerance 1e-5 relative to the right-hand side) stops after one or two iterations on these
+    systems, unconverged, and its default LU solver costs ≈ 24 s per solve at 1024².
+    """
+    if config.method == "lu":
+        return LinearLUSolver()
+    return LinearCGSolver(
+        tolerance=config.tolerance, criterion="initial", iterations=config.max_iterations
+    )
+
+
+class ImplicitEquation:
+    r"""One backward-Euler step of :math:`\partial_t f = \nabla\cdot(\Gamma\nabla f) - k f + s`.
+
+    Parameters
+    ----------
+    var : FiPy cell variable
+        The unknown f; it holds the old value before `solve` and the new one after.
+    diffusion : float or FiPy face variable or None
+        :math:`\Gamma` (a number for linear diffusion, a face variable for nonlinear diffusion).
+        ``None``: no diffusion term is built, and the step is the diagonal solve
+        :math:`f^{new} = (f^{old} + \Delta t\,s)/(1 + \Delta t\,k)`, done in numpy.
+    sink : FiPy cell variable or expression or None
+        The implicit loss rate k (≥ 0).
+    source : FiPy cell variable or None
+        The explicit source s.
+    solver : SolverConfig
+    """
+
+    def __init__(self, var, diffusion=None, sink=None, source=None, solver: SolverConfig = None):
+        self.var = var
+        self.diffusion = diffusion
+        self.sink = sink
+        self.source = source
+        self.config = solver or SolverConfig()
+        self.iterations = 0  # total linear-solver iterations so far
+        self.solves = 0
+        self._solver = None
+        self._equation = None
+        if diffusion is not None:
+            rhs = fp.DiffusionTerm(coeff=diffusion, var=var)
+            if sink is not None:
+                rhs = rhs - fp.ImplicitSourceTerm(coeff=sink, var=var)
+            if source is not None:
+                rhs = rhs + source
+            self._equation = fp.TransientTerm(var=var) == rhs
+            self._solver = make_linear_solver(self.config)
+
+    @property
+    def terms(self) -> tuple[str, ...]:
+        """Names of the terms built: ``"diffusion"``, ``"sink"``, ``"source"``."""
+        names = [("diffusion", self.diffusion), ("sink", self.sink), ("source", self.source)]
+        return tuple(n for n, t in names if t is not None)
+
+    def solve(self, dt: float) -> np.ndarray:
+        """Advance the unknown by ``dt``; return its new cell values (also stored in ``var``)."""
+        if self._equation is None:
+            new = values(self.var)
+            if self.source is not None:
+                new += dt * np.asarray(self.source.value)
+            if self.sink is not None:
+                new /= 1.0 + dt * np.asarray(self.sink.value)
+            set_values(self.var, new)
+            return new
+        self._equation.solve(var=self.var, dt=dt, solver=self._solver)
+        conv = getattr(self._solver, "convergence", None)
+        self.iterations += int(getattr(conv, "iterations", 0) or 0)
+        self.solves += 1
+        return values(self.var)

@@ -1,0 +1,80 @@
+"""PNG pictures of fields and plots of observables (matplotlib, headless)."""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Mapping
+
+import numpy as np
+
+from .writers import atomic_path
+
+
+def _pyplot():
+    import matplotlib
+
+    matplotlib.use("Agg", force=False)
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def black_yellow():
+    """The paper's colour map for ρ_B/ρ: black at 0, yellow at 1 (through red)."""
+    from matplotlib.colors import LinearSegmentedColormap
+
+    return LinearSegmentedColormap.from_list(
+        "black_yellow", [(0.0, "#000000"), (0.55, "#c1272d"), (1.0, "#ffe600")]
+    )
+
+
+def save_fraction_png(
+    path: str | os.PathLike, u2d: np.ndarray, Lx: float, Ly: float, t: float, title: str = ""
+) -> None:
+    """Picture of the bacteria fraction u = ρ_B/ρ (array of shape (ny, nx)) at time t."""
+    plt = _pyplot()
+    aspect = Ly / Lx
+    height = 5.5 if aspect >= 1 else max(5.5 * aspect, 2.0) + 0.8
+    width = min(max(height / aspect + 1.6, 3.2), 9.0)
+    fig, ax = plt.subplots(figsize=(width, height))
+    im = ax.imshow(
+        u2d,
+        origin="lower",
+        extent=(0, Lx, 0, Ly),
+        cmap=black_yellow(),
+        vmin=0,
+        vmax=1,
+        interpolation="nearest",
+        aspect="equal",
+    )
+    fig.colorbar(im, ax=ax, label=r"$\rho_B/\rho$", shrink=0.8)
+    ax.set_xlabel("x")
+    ax.set_ylabel("y")
+    ax.set_title(f"{title}  t = {t:g}".strip())
+    fig.tight_layout()
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, dpi=120, format="png")
+    plt.close(fig)
+
+
+def save_observables_plot(
+    path: str | os.PathLike,
+    obs: Mapping[str, np.ndarray],
+    columns=("front_position", "roughness"),
+    title: str = "",
+) -> None:
+    """Plot selected observables against time, one panel each."""
+    plt = _pyplot()
+    fig, axes = plt.subplots(len(columns), 1, figsize=(6, 2.4 * len(columns)), sharex=True)
+    axes = np.atleast_1d(axes)
+    for ax, col in zip(axes, columns, strict=True):
+        ax.plot(obs["t"], obs[col], "o-", ms=3)
+        ax.set_ylabel(col.replace("_", " "))
+        ax.grid(alpha=0.3)
+    axes[-1].set_xlabel("t")
+    if title:
+        axes[0].set_title(title)
+    fig.tight_layout()
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, dpi=110, format="png")
+    plt.close(fig)

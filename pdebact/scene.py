@@ -1,0 +1,477 @@
+"""Scenes: one TOML file that says which physical effects exist and with which parameters.
+
+`load_scene` reads a file or a built-in scene, applies ``--set KEY=VALUE`` overrides, validates
+everything and returns a frozen `Scene`. Every refusal is a `SceneError` whose message is one line
+naming the dotted key, raised before any field is allocated.
+
+Sections: ``[scene]`` (kind, t_end, dt, seed), ``[domain]``, ``[initial]``, ``[effects.NAME]`` (one
+table per effect, see `pdebact.effects`), ``[output]`` and ``[solver]``.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import tomllib
+from collections.abc import Iterable, Iterator, Mapping
+from dataclasses import dataclass
+from importlib import resources
+from pathlib import Path
+from typing import Any
+
+from . import effects as _effects
+from .errors import SceneError
+from .params import Param, check_table, unknown_key
+
+# --------------------------------------------------------------------------- schemas
+
+SCENE_SCHEMA = {
+    "kind": Param("str", doc='"continuum" or "agents"'),
+    "t_end": Param("float", bound="positive", doc="simulated time to reach"),
+    "dt": Param("float|auto", default="auto", bound="positive", doc='time step, or "auto"'),
+    "seed": Param("int", default=0, bound="nonnegative", doc="seed of every random stream"),
+    "description": Param("str", default="", doc="free text"),
+}
+
+OUTPUT_SCHEMA = {
+    "every": Param(
+        "float", default=None, bound="positive", doc="sampling interval (default t_end/100)"
+    ),
+    "png": Param("bool", default=True, doc="write PNG pictures and plots"),
+    "vtk": Param("bool", default=False, doc="write a VTK time series for ParaView"),
+}
+
+SOLVER_SCHEMA = {
+    "backend": Param("str", default="auto", choices=("auto", "fipy"), doc="linear-solver layer"),
+    "method": Param(
+        "str", default="auto", choices=("auto", "lu", "cg"), doc="linear solver (see the docs)"
+    ),
+    "tolerance": Param(
+        "float", default=1e-10, bound="fraction", doc="CG: residual / initial residual"
+    ),
+    "max_iterations": Param("int", default=5000, bound="positive", doc="iterations per solve"),
+}
+
+CONTINUUM_DOMAIN = {
+    "Lx": Param("float", bound="positive", doc="width, length units"),
+    "Ly": Param("float", bound="positive", doc="height, length units"),
+    "nx": Param("int", bound="positive", doc="cells along x"),
+    "ny": Param("int", bound="positive", doc="cells along y"),
+    "boundary": Param(
+        "str", default="neumann", choices=("neumann", "periodic-x"), doc="boundaries"
+    ),
+}
+
+CONTINUUM_INITIAL = {
+    "C0": Param("float", bound="nonnegative", doc="initial nutrient ahead of the colony"),
+    "a": Param(
+        "float", default=20.0, bound="positive", doc="steepness of the tanh front, 1/length"
+    ),
+    "b": Param("float", default=1.0, doc="initial front position y"),
+}
+
+#: FiPy holds about 1.7 kB per cell for two equations with CG (measured, notes/stack.md);
+#: the estimate keeps a margin for the solver's work arrays and the output.
+FIPY_BYTES_PER_CELL = 2500
+
+
+@dataclass(frozen=True)
+class KindSpec:
+    """The sections that differ between kinds of scene."""
+
+    domain: Mapping[str, Param]
+    initial: Mapping[str, Param]
+
+
+KINDS: dict[str, KindSpec] = {"continuum": KindSpec(CONTINUUM_DOMAIN, CONTINUUM_INITIAL)}
+
+TOP_LEVEL = ("scene", "domain", "initial", "effects", "output", "solver")
+
+
+# --------------------------------------------------------------------------- frozen containers
+
+
+class Section(Mapping):
+    """A read-only table of a scene; keys are also attributes (``scene.domain.nx``)."""
+
+    __slots__ = ("_data",)
+
+    def __init__(self, data: Mapping[str, Any]) -> None:
+        object.__setattr__(self, "_data", {k: _freeze(v) for k, v in data.items()})
+
+    def __getitem__(self, key: str) -> Any:
+        return self._data[key]
+
+    def __iter__(self) -> Iterator[str]:
+        return iter(self._data)
+
+    def __len__(self) -> int:
+        return len(self._data)
+
+    def __getattr__(self, key: str) -> Any:
+        try:
+            return self._data[key]
+        except KeyError:
+            raise AttributeError(key) from None
+
+    def __setattr__(self, key: str, value: Any) -> None:
+        raise AttributeError("scene sections are read-only; use Scene.replace or --set")
+
+    def __repr__(self) -> str:
+        return f"Section({self._data!r})"
+
+    def __eq__(self, other: object) -> bool:
+        return isinstance(other, Mapping) and dict(self.items()) == dict(other.items())
+
+    __hash__ = None  # type: ignore[assignment]
+
+
+def _freeze(v: Any) -> Any:
+    if isinstance(v, Mapping):
+        return Section(v)
+    if isinstance(v, list):
+        return tuple(_freeze(x) for x in v)
+    return v
+
+
+def _thaw(v: Any) -> Any:
+    if isinstance(v, Mapping):
+        return {k: _thaw(x) for k, x in v.items()}
+    if isinstance(v, tuple):
+        return [_thaw(x) for x in v]
+    return v
+
+
+@dataclass(frozen=True)
+class Scene:
+    """A validated, immutable scene.
+
+    Attributes
+    ----------
+    name : str
+        Built-in name or file stem.
+    kind : str
+        ``"continuum"`` or ``"agents"``.
+    t_end : float
+        Simulated time to reach.
+    dt : float
+        Time step (``"auto"`` resolved to a number).
+    seed : int
+        Root of every random stream (`numpy.random.SeedSequence`).
+    domain, initial, output, solver : Section
+        The validated tables, defaults filled in.
+    effects : Section
+        One `Section` of parameters per enabled effect, by effect name.
+    """
+
+    name: str
+    kind: str
+    t_end: float
+    dt: float
+    seed: int
+    description: str
+    domain: Section
+    initial: Section
+    effects: Section
+    output: Section
+    solver: Section
+
+    def to_dict(self) -> dict[str, Any]:
+        """The resolved scene as plain nested dicts (what ``scene.toml`` holds)."""
+        head = {"kind": self.kind, "t_end": self.t_end, "dt": self.dt, "seed": self.seed}
+        if self.description:
+            head["description"] = self.description
+        return {
+            "scene": head,
+            "domain": _thaw(self.domain),
+            "initial": _thaw(self.initial),
+            "effects": _thaw(self.effects),
+            "output": _thaw(self.output),
+            "solver": _thaw(self.solver),
+        }
+
+    def to_toml(self) -> str:
+        """The resolved scene as TOML text; loading it gives an equal scene."""
+        return dumps_toml(self.to_dict())
+
+    def replace(self, **overrides: Any) -> Scene:
+        """A new scene with dotted-key overrides applied and validated again."""
+        return scene_from_dict(self.to_dict(), name=self.name, overrides=overrides)
+
+    def has(self, effect: str) -> bool:
+        """Whether the scene enables an effect."""
+        return effect in self.effects
+
+    def rng_streams(self, n: int) -> list:
+        """``n`` independent `SeedSequence` children of the scene seed, in a fixed order."""
+        import numpy as np
+
+        return np.random.SeedSequence(self.seed).spawn(n)
+
+
+# --------------------------------------------------------------------------- loading
+
+
+def builtin_scenes() -> dict[str, Path]:
+    """Names and paths of the scenes shipped with the package."""
+    root = resources.files("pdebact") / "scenes"
+    return {
+        Path(p.name).stem: Path(str(p))
+        for p in sorted(root.iterdir(), key=lambda q: q.name)
+        if p.name.endswith(".toml")
+    }
+
+
+def parse_override(text: str) -> tuple[str, Any]:
+    """Split ``KEY=VALUE``; VALUE is read as a TOML value, or else kept as a bare string."""
+    key, sep, raw = text.partition("=")
+    key = key.strip()
+    if not sep or not key:
+        raise SceneError(text, "an override must look like KEY=VALUE, e.g. domain.nx=64")
+    raw = raw.strip()
+    try:
+        value = tomllib.loads(f"v = {raw}")["v"]
+    except tomllib.TOMLDecodeError:
+        value = raw
+    return key, value
+
+
+def _apply_overrides(data: dict[str, Any], overrides: Mapping[str, Any]) -> None:
+    for key, value in overrides.items():
+        parts = key.split(".")
+        if parts[0] not in TOP_LEVEL:
+            raise unknown_key("", parts[0], list(TOP_LEVEL))
+        if len(parts) < 2:
+            raise SceneError(key, "name a key inside the table, e.g. domain.nx=64")
+        node = data
+        for i, part in enumerate(parts[:-1]):
+            child = node.setdefault(part, {})
+            if not isinstance(child, dict):
+                raise SceneError(".".join(parts[: i + 1]), "is a value, not a table")
+            node = child
+        if parts[0] == "effects" and len(parts) == 2 and value is False:
+            node.pop(parts[1], None)  # --set effects.noise=false removes an effect
+        else:
+            node[parts[-1]] = value
+
+
+def _memory_available() -> int:
+    try:
+        with open("/proc/meminfo") as fh:
+            for line in fh:
+                if line.startswith("MemAvailable:"):
+                    return int(line.split()[1]) * 1024
+    except OSError:
+        pass
+    try:
+        return os.sysconf("SC_AVPHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")
+    except (ValueError, OSError, AttributeError):  # pragma: no cover - exotic platforms
+        return 1 << 62
+
+
+def auto_dt(
+    kind: str, effects: Mapping[str, Mapping[str, Any]], initial: Mapping, every: float
+) -> float:
+    r"""The time step chosen for ``dt = "auto"``.
+
+    Continuum: the implicit diffusion is stable for any step, so dt is set by the accuracy of
+    the explicit growth transfer: :math:`\gamma C_0\,\Delta t = 0.02`, which keeps its first-order
+    error in the growth rate (and in the front speed) near 1%; and by the noise step, whose
+    splitting error grows with :math:`\Delta t` too. Never longer than the output interval.
+    """
+    dt = every
+    if "growth" in effects:
+        rate = effects["growth"]["gamma"] * max(initial.get("C0", 1.0), 1e-12)
+        dt = min(dt, 0.02 / rate)
+    return float(dt)
+
+
+def scene_from_dict(
+    data: Mapping[str, Any],
+    name: str = "scene",
+    overrides: Mapping[str, Any] | Iterable[str] | None = None,
+    check_memory: bool = True,
+) -> Scene:
+    """Validate a scene given as nested dicts (as `tomllib` returns them).
+
+    Parameters
+    ----------
+    data : mapping
+        The scene tables.
+    name : str
+        Name recorded in the scene.
+    overrides : mapping of dotted keys to values, or iterable of ``"KEY=VALUE"`` strings
+        Applied before validation.
+    check_memory : bool
+        Refuse a grid whose estimated memory exceeds what this machine has available.
+
+    Raises
+    ------
+    SceneError
+        One line naming the key and what is wrong.
+    """
+    raw = _thaw(data)
+    if not isinstance(raw, dict):
+        raise SceneError("scene", "a scene must be a table of tables")
+    if overrides:
+        if not isinstance(overrides, Mapping):
+            overrides = dict(parse_override(s) for s in overrides)
+        _apply_overrides(raw, overrides)
+    for key in raw:
+        if key not in TOP_LEVEL:
+            raise unknown_key("", key, list(TOP_LEVEL))
+    head = check_table("scene", raw.get("scene", {}), SCENE_SCHEMA)
+    kind = head["kind"]
+    if kind not in KINDS:
+        known = ", ".join(f'"{k}"' for k in KINDS)
+        raise SceneError("scene.kind", f"must be one of {known}, got {kind!r}")
+    spec = KINDS[kind]
+    domain = check_table("domain", raw.get("domain", {}), spec.domain)
+    initial = check_table("initial", raw.get("initial", {}), spec.initial)
+    solver = check_table("solver", raw.get("solver", {}), SOLVER_SCHEMA)
+    output = check_table("output", raw.get("output", {}), OUTPUT_SCHEMA)
+
+    registry = _effects.effects_for(kind)
+    table = raw.get("effects", {})
+    if not isinstance(table, Mapping):
+        raise SceneError("effects", "must hold one table per effect, e.g. [effects.growth]")
+    effects: dict[str, dict[str, Any]] = {}
+    for ename, params in table.items():
+        if ename not in registry:
+            raise unknown_key("effects", ename, registry)
+        effects[ename] = check_table(f"effects.{ename}", params, registry[ename].params)
+    for ename in effects:
+        for need in registry[ename].requires:
+            if need not in effects:
+                raise SceneError(
+                    f"effects.{ename}", f"needs effect '{need}', which the scene does not have"
+                )
+
+    t_end = head["t_end"]
+    if output["every"] is None:
+        output["every"] = t_end / 100.0
+    if output["every"] > t_end:
+        raise SceneError(
+            "output.every", f"is longer than scene.t_end ({output['every']} > {t_end})"
+        )
+    dt = head["dt"]
+    if dt == "auto":
+        dt = auto_dt(kind, effects, initial, output["every"])
+    elif dt > t_end:
+        raise SceneError("scene.dt", f"is longer than scene.t_end ({dt} > {t_end})")
+
+    if kind == "continuum":
+        _check_continuum(domain, initial, check_memory)
+
+    return Scene(
+        name=name,
+        kind=kind,
+        t_end=float(t_end),
+        dt=float(dt),
+        seed=head["seed"],
+        description=head["description"],
+        domain=Section(domain),
+        initial=Section(initial),
+        effects=Section(effects),
+        output=Section(output),
+        solver=Section(solver),
+    )
+
+
+def _check_continuum(domain: dict, initial: dict, check_memory: bool) -> None:
+    if domain["boundary"] == "periodic-x" and domain["nx"] < 3:
+        raise SceneError("domain.nx", "a periodic-x grid needs at least 3 cells across")
+    if not 0.0 <= initial["b"] <= domain["Ly"]:
+        raise SceneError("initial.b", f"must lie inside the domain, 0 <= b <= Ly = {domain['Ly']}")
+    ncells = domain["nx"] * domain["ny"]
+    if check_memory:
+        need = ncells * FIPY_BYTES_PER_CELL
+        have = _memory_available()
+        if need > have:
+            raise SceneError(
+                "domain",
+                f"a {domain['nx']}x{domain['ny']} grid needs about {need / 2**30:.1f} GiB "
+                f"with the FiPy solver, but {have / 2**30:.1f} GiB is available",
+            )
+
+
+def load_scene(
+    path_or_name: str | os.PathLike,
+    overrides: Mapping[str, Any] | Iterable[str] | None = None,
+    check_memory: bool = True,
+) -> Scene:
+    """Load a scene from a TOML file or by the name of a built-in scene.
+
+    Parameters
+    ----------
+    path_or_name : str or path
+        A TOML file, or a built-in scene name (``pdebact scenes`` lists them).
+    overrides : mapping or iterable of ``"KEY=VALUE"``, optional
+        Dotted-key overrides, e.g. ``{"domain.nx": 64}`` or ``["domain.nx=64"]``.
+
+    Returns
+    -------
+    Scene
+
+    Raises
+    ------
+    SceneError
+        The file is missing or not TOML, or the scene is refused.
+    """
+    path = Path(path_or_name)
+    builtins = builtin_scenes()
+    if path.is_file():
+        name = path.stem
+    elif str(path_or_name) in builtins:
+        name = str(path_or_name)
+        path = builtins[name]
+    else:
+        known = ", ".join(builtins)
+        raise SceneError(str(path_or_name), f"no such file or built-in scene (built-ins: {known})")
+    try:
+        data = tomllib.loads(path.read_text(encoding="utf-8"))
+    except tomllib.TOMLDecodeError as exc:
+        raise SceneError(str(path), f"is not valid TOML: {exc}") from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise SceneError(str(path), f"cannot be read: {exc}") from None
+    return scene_from_dict(data, name=name, overrides=overrides, check_memory=check_memory)
+
+
+# --------------------------------------------------------------------------- TOML writing
+
+
+def _toml_value(v: Any) -> str:
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, int):
+        return str(v)
+    if isinstance(v, float):
+        if math.isnan(v) or math.isinf(v):
+            raise ValueError("a scene holds only finite numbers")
+        return repr(v)
+    if isinstance(v, str):
+        return '"' + v.replace("\\", "\\\\").replace('"', '\\"').replace("\n", "\\n") + '"'
+    if isinstance(v, (list, tuple)):
+        return "[" + ", ".join(_toml_value(x) for x in v) + "]"
+    raise TypeError(f"cannot write {type(v).__name__} to TOML")
+
+
+def dumps_toml(data: Mapping[str, Any]) -> str:
+    """Write nested dicts of scalars and lists as TOML tables (enough for scenes)."""
+    lines: list[str] = []
+
+    def table(prefix: str, tab: Mapping[str, Any]) -> None:
+        scalars = {k: v for k, v in tab.items() if not isinstance(v, Mapping)}
+        subs = {k: v for k, v in tab.items() if isinstance(v, Mapping)}
+        if prefix and (scalars or not subs):
+            lines.append(f"[{prefix}]")
+        for k, v in scalars.items():
+            if v is not None:
+                lines.append(f"{k} = {_toml_value(v)}")
+        if prefix and (scalars or not subs):
+            lines.append("")
+        for k, v in subs.items():
+            table(f"{prefix}.{k}" if prefix else k, v)
+
+    table("", data)
+    return "\n".join(lines).rstrip() + "\n"

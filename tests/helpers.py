@@ -1,0 +1,52 @@
+"""Small scene factories shared by the tests."""
+
+from __future__ import annotations
+
+import pdebact
+
+
+def strip_scene(
+    D_B=1.0,
+    C0=1.0,
+    dx=0.25,
+    dt=0.05,
+    t_end=40.0,
+    Ly=110.0,
+    nonlinear=False,
+    D=0.5,
+    b=5.0,
+    every=0.5,
+    nx=1,
+    noise=None,
+    method="auto",
+    **extra,
+):
+    """A planar front in a strip of ``nx`` columns (front along y)."""
+    effects = {
+        "nutrient_diffusion": {"D": D},
+        "bacteria_diffusion": {"D_B": D_B, "nonlinear": nonlinear},
+        "growth": {"gamma": 1.0},
+    }
+    if noise is not None:
+        effects["noise"] = {"mu": noise}
+    data = {
+        "scene": {"kind": "continuum", "t_end": t_end, "dt": dt, "seed": 11},
+        "domain": {"Lx": nx * dx, "Ly": Ly, "nx": nx, "ny": int(round(Ly / dx))},
+        "initial": {"C0": C0, "a": 20.0, "b": b},
+        "effects": effects,
+        "output": {"every": every},
+        "solver": {"method": method},
+    }
+    return pdebact.scene_from_dict(data, overrides=extra or None)
+
+
+def small_scene(effects, n=32, L=2.0, t_end=2.0, dt=0.05, C0=1.0, **overrides):
+    """A small square continuum scene with the given effect tables."""
+    data = {
+        "scene": {"kind": "continuum", "t_end": t_end, "dt": dt, "seed": 5},
+        "domain": {"Lx": L, "Ly": L, "nx": n, "ny": n},
+        "initial": {"C0": C0, "a": 20.0, "b": 0.5},
+        "effects": effects,
+        "output": {"every": t_end / 4},
+    }
+    return pdebact.scene_from_dict(data, overrides=overrides or None)

@@ -1,0 +1,157 @@
+"""Scenes: loading, overrides, the resolved TOML, and every refusal (one line naming the key)."""
+
+import math
+import subprocess
+import sys
+
+import pytest
+
+import pdebact
+from pdebact.scene import builtin_scenes, dumps_toml, load_scene, parse_override, scene_from_dict
+
+BASE = {
+    "scene": {"kind": "continuum", "t_end": 10.0, "dt": 0.05, "seed": 1},
+    "domain": {"Lx": 1.0, "Ly": 2.0, "nx": 8, "ny": 16},
+    "initial": {"C0": 1.0},
+    "effects": {
+        "nutrient_diffusion": {"D": 0.1},
+        "bacteria_diffusion": {"D_B": 5e-4},
+        "growth": {"gamma": 1.0},
+        "noise": {"mu": 0.05},
+    },
+}
+
+
+def test_builtin_scenes_load_and_include_the_documented_ones():
+    names = set(builtin_scenes())
+    assert {"fisher-front", "snb-front", "snbnl-fingers"} <= names
+    for name in names:
+        scene = load_scene(name)
+        assert scene.name == name
+        assert scene.kind == "continuum"
+
+
+def test_defaults_are_filled_and_scene_is_frozen():
+    s = scene_from_dict(BASE)
+    assert s.domain.boundary == "neumann"
+    assert s.effects.noise.scaling == "lattice"
+    assert s.effects.bacteria_diffusion.nonlinear is False
+    assert s.output.every == pytest.approx(0.1)
+    with pytest.raises(AttributeError):
+        s.domain.nx = 3
+    with pytest.raises(AttributeError):
+        s.t_end = 3.0
+
+
+def test_resolved_toml_round_trips(tmp_path):
+    s = scene_from_dict(BASE, name="x")
+    path = tmp_path / "x.toml"
+    path.write_text(s.to_toml())
+    s2 = load_scene(path)
+    assert s2 == s
+
+
+def test_overrides_from_strings_and_dicts():
+    s = scene_from_dict(BASE, overrides=["domain.nx=64", "effects.noise.scaling=continuum"])
+    assert s.domain.nx == 64
+    assert s.effects.noise.scaling == "continuum"
+    s = scene_from_dict(BASE, overrides={"effects.noise": False, "scene.dt": "auto"})
+    assert not s.has("noise")
+    assert s.dt == pytest.approx(0.02)  # gamma C0 dt = 0.02
+    assert parse_override("a.b=[1, 2]") == ("a.b", [1, 2])
+    assert s.replace(**{"initial.C0": 2.0}).initial.C0 == 2.0
+
+
+def _refusal(overrides=None, drop=None, data=None):
+    d = {k: dict(v) if isinstance(v, dict) else v for k, v in (data or BASE).items()}
+    d["effects"] = {k: dict(v) for k, v in d["effects"].items()}
+    if drop:
+        sec, key = drop
+        del d[sec][key]
+    with pytest.raises(pdebact.SceneError) as info:
+        scene_from_dict(d, overrides=overrides)
+    msg = str(info.value)
+    assert "\n" not in msg
+    return info.value
+
+
+@pytest.mark.parametrize(
+    "override, key, words",
+    [
+        ({"domain.nxx": 3}, "domain.nxx", 'did you mean "nx"'),
+        ({"effects.nosie.mu": 1.0}, "effects.nosie", 'did you mean "noise"'),
+        ({"output.everyy": 1.0}, "output.everyy", "unknown key"),
+        ({"domain.nx": 3.5}, "domain.nx", "integer"),
+        ({"domain.nx": -3}, "domain.nx", "positive"),
+        ({"domain.Lx": 0}, "domain.Lx", "positive"),
+        ({"effects.growth.gamma": -1.0}, "effects.growth.gamma", "positive"),
+        ({"effects.noise.mu": math.nan}, "effects.noise.mu", "finite"),
+        ({"effects.noise.scaling": "grid"}, "effects.noise.scaling", "one of"),
+        (
+            {"effects.bacteria_diffusion.nonlinear": 1},
+            "effects.bacteria_diffusion.nonlinear",
+            "true or false",
+        ),
+        ({"scene.t_end": 0.0}, "scene.t_end", "positive"),
+        ({"scene.kind": "fluid"}, "scene.kind", "one of"),
+        ({"scene.dt": "fast"}, "scene.dt", '"auto"'),
+        ({"output.every": 20.0}, "output.every", "longer than scene.t_end"),
+        ({"effects.growth": False}, "effects.noise", "needs effect 'growth'"),
+        ({"initial.b": 5.0}, "initial.b", "inside the domain"),
+        ({"domain.nx": 200000, "domain.ny": 200000}, "domain", "GiB"),
+        ({"solver.tolerance": 2.0}, "solver.tolerance", "between 0 and 1"),
+        ({"bogus.x": 1}, "bogus", "unknown key"),
+    ],
+)
+def test_refusals_name_the_key(override, key, words):
+    err = _refusal(overrides=override)
+    assert err.key == key
+    assert words in str(err)
+
+
+def test_missing_required_key_is_named():
+    err = _refusal(drop=("domain", "ny"))
+    assert err.key == "domain.ny" and "required" in str(err)
+
+
+def test_bad_files(tmp_path):
+    bad = tmp_path / "bad.toml"
+    bad.write_text("[scene\nkind = 1")
+    with pytest.raises(pdebact.SceneError, match="not valid TOML"):
+        load_scene(bad)
+    with pytest.raises(pdebact.SceneError, match="no such file or built-in scene"):
+        load_scene(tmp_path / "missing.toml")
+
+
+def test_toml_writer_handles_types():
+    text = dumps_toml(
+        {"a": {"x": 1, "y": 2.5, "s": 'q"', "b": True, "l": [[1.0, 2.0]]}, "e": {"g": {}}}
+    )
+    import tomllib
+
+    assert tomllib.loads(text) == {
+        "a": {"x": 1, "y": 2.5, "s": 'q"', "b": True, "l": [[1.0, 2.0]]},
+        "e": {"g": {}},
+    }
+
+
+@pytest.mark.parametrize(
+    "args, key",
+    [
+        (["run", "fisher-front", "--set", "domain.nx=0"], "domain.nx"),
+        (["run", "fisher-front", "--set", "effects.growth.gama=1"], "effects.growth.gama"),
+        (["run", "no-such-scene"], "no-such-scene"),
+        (["run", "fisher-front", "--set", "nx"], "nx"),
+    ],
+)
+def test_cli_refusal_exits_2_with_one_line(args, key, tmp_path):
+    proc = subprocess.run(
+        [sys.executable, "-m", "pdebact", *args, "--out", str(tmp_path / "o")],
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
+    assert proc.returncode == 2, proc.stderr
+    lines = proc.stderr.strip().splitlines()
+    assert len(lines) == 1 and key in lines[0] and "Traceback" not in proc.stderr
+    assert not (tmp_path / "o").exists()  # refused before any work
