@@ -11,19 +11,21 @@ model of growing, dividing rod-shaped cells (package ``particles``).
 
 from .builder import build
 from .errors import DivergenceError, SceneError
-from .runner import RunResult, run
+from .runner import RunInterrupted, RunResult, resume, run
 from .scene import Scene, builtin_scenes, load_scene, scene_from_dict
 
 __version__ = "0.1.0"
 
 __all__ = [
     "DivergenceError",
+    "RunInterrupted",
     "RunResult",
     "Scene",
     "SceneError",
     "build",
     "builtin_scenes",
     "load_scene",
+    "resume",
     "run",
     "scene_from_dict",
 ]

@@ -12,6 +12,7 @@ from collections.abc import Sequence
 from pathlib import Path
 
 from .errors import SceneError
+from .runner import RunInterrupted
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -38,6 +39,11 @@ def _parser() -> argparse.ArgumentParser:
     r.add_argument("--no-progress", action="store_true", help="no progress bar")
     r.add_argument("--debug", action="store_true", help=argparse.SUPPRESS)
 
+    u = sub.add_parser("resume", help="continue a run from its checkpoint")
+    u.add_argument("out", help="the output folder of the run")
+    u.add_argument("--no-progress", action="store_true", help="no progress bar")
+    u.add_argument("--debug", action="store_true", help=argparse.SUPPRESS)
+
     s = sub.add_parser("scenes", help="list the built-in scenes")
     s.add_argument("--debug", action="store_true", help=argparse.SUPPRESS)
     return p
@@ -56,6 +62,16 @@ def _cmd_scenes() -> int:
     return 0
 
 
+def _summary(result) -> None:
+    scene, obs = result.scene, result.observables
+    print(
+        f"{scene.name}: t = {scene.t_end:g} in {result.model.steps} steps, "
+        f"{result.wall_time:.1f} s; front at {obs['front_position'][-1]:.4g}, "
+        f"speed {obs['speed'][-1]:.4g}, roughness {obs['roughness'][-1]:.3g}"
+    )
+    print(f"wrote {result.out}/")
+
+
 def _cmd_run(args: argparse.Namespace) -> int:
     from .runner import prepare_out, run
     from .scene import load_scene
@@ -63,14 +79,14 @@ def _cmd_run(args: argparse.Namespace) -> int:
     scene = load_scene(args.scene, overrides=args.overrides)
     out = args.out or Path("runs") / f"{scene.name}-{time.strftime('%Y%m%d-%H%M%S')}"
     out = prepare_out(out, overwrite=args.overwrite)
-    result = run(scene, out=out, progress=False if args.no_progress else None, overwrite=True)
-    obs = result.observables
-    print(
-        f"{scene.name}: t = {scene.t_end:g} in {result.model.steps} steps, "
-        f"{result.wall_time:.1f} s; front at {obs['front_position'][-1]:.4g}, "
-        f"speed {obs['speed'][-1]:.4g}, roughness {obs['roughness'][-1]:.3g}"
-    )
-    print(f"wrote {out}/")
+    _summary(run(scene, out=out, progress=False if args.no_progress else None, overwrite=True))
+    return 0
+
+
+def _cmd_resume(args: argparse.Namespace) -> int:
+    from .runner import resume
+
+    _summary(resume(args.out, progress=False if args.no_progress else None))
     return 0
 
 
@@ -80,12 +96,17 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         if args.command == "scenes":
             return _cmd_scenes()
+        if args.command == "resume":
+            return _cmd_resume(args)
         return _cmd_run(args)
     except SceneError as exc:
         if args.debug:
             raise
         print(f"pdebact: error: {exc}", file=sys.stderr)
         return 2
+    except RunInterrupted as exc:
+        print(f"pdebact: {exc}", file=sys.stderr)
+        return 130
     except KeyboardInterrupt:
         print("pdebact: interrupted", file=sys.stderr)
         return 130

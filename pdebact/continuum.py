@@ -25,6 +25,8 @@ With no-flux or periodic boundaries the diffusion operators conserve their field
 
 from __future__ import annotations
 
+import json
+from collections.abc import Mapping
 from typing import Any
 
 import numpy as np
@@ -161,6 +163,32 @@ class ContinuumModel:
         """Replace both fields (flat arrays in FiPy order)."""
         fvm.set_values(self._rho_b, np.asarray(rho_b, dtype=float))
         fvm.set_values(self._c, np.asarray(c, dtype=float))
+
+    def checkpoint_arrays(self) -> dict[str, np.ndarray]:
+        """The full state as plain arrays (no pickle): fields, time, step count, RNG state."""
+        rng = json.dumps(self._rng.bit_generator.state) if self._rng is not None else ""
+        return {
+            "rho_b": self.rho_b,
+            "c": self.c,
+            "t": np.float64(self.t),
+            "steps": np.int64(self.steps),
+            "rng_state": np.str_(rng),
+        }
+
+    def restore(self, arrays: Mapping[str, np.ndarray]) -> None:
+        """Set the state from `checkpoint_arrays` output (same scene)."""
+        n = self.grid.n_cells
+        rho_b, c = np.asarray(arrays["rho_b"], float), np.asarray(arrays["c"], float)
+        if rho_b.shape != (n,) or c.shape != (n,):
+            raise ValueError(f"checkpoint fields have shape {rho_b.shape}, the grid has {n} cells")
+        self.set_fields(rho_b, c)
+        self.t = float(arrays["t"])
+        self.steps = int(arrays["steps"])
+        rng = str(arrays["rng_state"])
+        if self._rng is not None:
+            if not rng:
+                raise ValueError("checkpoint has no noise generator state")
+            self._rng.bit_generator.state = json.loads(rng)
 
     def solver_stats(self) -> dict[str, Any]:
         """Linear solves and iterations so far, per equation."""

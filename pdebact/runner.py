@@ -1,17 +1,29 @@
-"""The run loop: build the model, step it to each output time, sample, write.
+"""The run loop: build the model, step it to each output time, sample, write, checkpoint.
 
-`run` is the Python entry point behind ``pdebact run``. When the output is sampled is set by
-`output_times`; what is measured by the sampler (`pdebact.observables`); where it goes by the
-writers (`pdebact.writers`, `pdebact.pictures`). Writers never change the state.
+`run` is the Python entry point behind ``pdebact run``, `resume` the one behind
+``pdebact resume``. *When* output happens is set by `output_times` (and the checkpoint
+interval); *what* is measured by the sampler of the scene's kind (`pdebact.observables`);
+*where* it goes by the writers (`pdebact.writers`, `pdebact.pictures`). Writers never change the
+state of the model.
+
+Order within a run: write ``scene.toml``; build; sample t = 0; then for each output interval
+[t_{k-1}, t_k]: ``n = ceil((t_k - t_{k-1})/dt)`` equal steps of ``h = (t_k - t_{k-1})/n``, sample at
+t_k, checkpoint when the checkpoint interval has passed. SIGINT or SIGTERM stops the run after the
+step in progress, writes a checkpoint of that exact state (mid-interval: the step plan is stored
+too) and raises `RunInterrupted`; `resume` continues it bit for bit.
 """
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import platform
+import signal
 import sys
+import threading
 import time
+import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -22,10 +34,20 @@ from .builder import build
 from .errors import SceneError
 from .observables import ContinuumSampler, bacteria_fraction
 from .pictures import save_fraction_png, save_observables_plot
-from .scene import Scene, load_scene
-from .writers import CsvWriter, MemoryLog, atomic_path, atomic_write_text
+from .scene import Scene, load_scene, scene_from_dict
+from .writers import CsvWriter, MemoryLog, atomic_path, atomic_write_text, read_csv
 
 RUN_MARKERS = ("scene.toml", "observables.csv")
+CHECKPOINT = "checkpoint.npz"
+
+
+class RunInterrupted(RuntimeError):
+    """A run stopped by SIGINT/SIGTERM after writing a checkpoint."""
+
+    def __init__(self, out: Path | None, t: float) -> None:
+        self.out, self.t = out, t
+        where = f"; continue with: pdebact resume {out}" if out is not None else ""
+        super().__init__(f"interrupted at t = {t:.6g}{where}")
 
 
 @dataclass
@@ -45,7 +67,7 @@ class RunResult:
     wall_time : float
         Seconds.
     timings : dict
-        Seconds spent stepping, sampling and writing.
+        Seconds spent building, stepping, sampling and writing.
     """
 
     scene: Scene
@@ -67,6 +89,11 @@ def output_times(t_end: float, every: float) -> np.ndarray:
     return times
 
 
+def steps_in(span: float, dt: float) -> int:
+    """Number of equal steps no longer than ``dt`` that cover ``span``."""
+    return max(1, int(np.ceil(span / dt - 1e-9)))
+
+
 def prepare_out(out: str | os.PathLike, overwrite: bool = False) -> Path:
     """Create the output folder; refuse one that already holds a run unless ``overwrite``."""
     path = Path(out)
@@ -75,6 +102,10 @@ def prepare_out(out: str | os.PathLike, overwrite: bool = False) -> Path:
     if not overwrite and any((path / m).exists() for m in RUN_MARKERS):
         raise SceneError(str(path), "already holds a run (use --overwrite to replace it)")
     path.mkdir(parents=True, exist_ok=True)
+    if overwrite:
+        for name in (*RUN_MARKERS, CHECKPOINT, "run.json"):
+            with contextlib.suppress(FileNotFoundError):
+                (path / name).unlink()
     return path
 
 
@@ -90,12 +121,13 @@ def _versions() -> dict[str, str]:
     return out
 
 
-def _progress(total: float, enabled: bool | None, desc: str):
+def _progress(total: float, enabled: bool | None, desc: str, initial: float = 0.0):
     from tqdm.auto import tqdm
 
     disable = (not sys.stderr.isatty()) if enabled is None else (not enabled)
     return tqdm(
         total=total,
+        initial=initial,
         disable=disable,
         desc=desc,
         unit="t",
@@ -104,19 +136,161 @@ def _progress(total: float, enabled: bool | None, desc: str):
     )
 
 
-def _save_checkpoint(path: Path, model, sampler: ContinuumSampler) -> None:
-    rng_state = json.dumps(model.rng.bit_generator.state) if model.rng is not None else ""
-    with atomic_path(path) as tmp:
-        with open(tmp, "wb") as fh:
-            np.savez(
-                fh,
-                rho_b=model.rho_b,
-                c=model.c,
-                t=np.float64(model.t),
-                steps=np.int64(model.steps),
-                rng_state=np.str_(rng_state),
-                sampler=np.asarray(sampler.state(), dtype=float),
-            )
+@contextlib.contextmanager
+def _stop_on_signals():
+    """Turn the first SIGINT/SIGTERM into a stop request; a second one interrupts at once."""
+    flag = {"stop": False}
+    if threading.current_thread() is not threading.main_thread():
+        yield flag
+        return
+
+    def handler(signum, frame):
+        if flag["stop"]:
+            raise KeyboardInterrupt
+        flag["stop"] = True
+
+    old = {s: signal.signal(s, handler) for s in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        yield flag
+    finally:
+        for s, h in old.items():
+            signal.signal(s, h)
+
+
+def _sampler_for(scene: Scene):
+    return ContinuumSampler()
+
+
+def _pictures(out_dir: Path, scene: Scene, model, observables) -> None:
+    g = model.grid
+    u = bacteria_fraction(model.rho_b, model.c).reshape(g.ny, g.nx)
+    save_fraction_png(out_dir / "final.png", u, g.Lx, g.Ly, model.t, title=scene.name)
+    save_observables_plot(out_dir / "observables.png", observables, title=scene.name)
+
+
+class _Run:
+    """The state of one run loop: model, sampler, writers, position in the output plan."""
+
+    def __init__(self, scene: Scene, out_dir: Path | None, progress: bool | None) -> None:
+        self.scene = scene
+        self.out_dir = out_dir
+        self.progress = progress
+        self.times = output_times(scene.t_end, scene.output.every)
+        self.timings = {"build": 0.0, "step": 0.0, "sample": 0.0, "write": 0.0}
+        t0 = time.perf_counter()
+        self.model = build(scene)
+        self.timings["build"] = time.perf_counter() - t0
+        self.sampler = _sampler_for(scene)
+        self.log = MemoryLog(self.sampler.columns)
+        self.csv: CsvWriter | None = None
+        self.k = 1  # index of the output time being stepped to
+        self.i = 0  # steps done inside the current interval
+        self.last_checkpoint_t = 0.0
+
+    # -------------------------------------------------------------- output
+
+    def sample(self) -> None:
+        t1 = time.perf_counter()
+        row = self.sampler(self.model)
+        t2 = time.perf_counter()
+        self.log.write(row)
+        if self.csv is not None:
+            self.csv.write(row)
+        self.timings["sample"] += t2 - t1
+        self.timings["write"] += time.perf_counter() - t2
+
+    def checkpoint(self) -> None:
+        if self.out_dir is None:
+            return
+        t1 = time.perf_counter()
+        arrays = self.model.checkpoint_arrays()
+        arrays.update(
+            run_k=np.int64(self.k),
+            run_i=np.int64(self.i),
+            run_rows=np.int64(len(self.log.rows)),
+            sampler=np.asarray(self.sampler.state(), dtype=float),
+            scene_name=np.str_(self.scene.name),
+        )
+        with atomic_path(self.out_dir / CHECKPOINT) as tmp:
+            with open(tmp, "wb") as fh:
+                np.savez(fh, **arrays)
+        self.last_checkpoint_t = self.model.t
+        self.timings["write"] += time.perf_counter() - t1
+
+    # -------------------------------------------------------------- loop
+
+    def loop(self) -> None:
+        model, times = self.model, self.times
+        bar = _progress(self.scene.t_end, self.progress, self.scene.name, initial=model.t)
+        every_ckpt = self.scene.output.checkpoint_every
+        try:
+            with _stop_on_signals() as flag:
+                while self.k < len(times):
+                    t_prev, t_out = times[self.k - 1], times[self.k]
+                    n = steps_in(t_out - t_prev, self.scene.dt)
+                    h = (t_out - t_prev) / n
+                    t1 = time.perf_counter()
+                    while self.i < n:
+                        model.step(h)
+                        self.i += 1
+                        bar.update(h)
+                        if flag["stop"] and self.i < n:
+                            self.timings["step"] += time.perf_counter() - t1
+                            self.checkpoint()
+                            raise RunInterrupted(self.out_dir, model.t)
+                    self.timings["step"] += time.perf_counter() - t1
+                    model.t = float(t_out)
+                    bar.n = model.t
+                    bar.refresh()
+                    self.sample()
+                    self.k += 1
+                    self.i = 0
+                    done = self.k == len(times)
+                    if (
+                        done
+                        or flag["stop"]
+                        or model.t - self.last_checkpoint_t >= every_ckpt * (1 - 1e-9)
+                    ):
+                        self.checkpoint()
+                    if flag["stop"] and not done:
+                        raise RunInterrupted(self.out_dir, model.t)
+        finally:
+            bar.close()
+            if self.csv is not None:
+                self.csv.close()
+
+    def finish(self, t_start: float) -> RunResult:
+        observables = self.log.arrays()
+        scene, model, out_dir = self.scene, self.model, self.out_dir
+        if out_dir is not None and scene.output.png:
+            t1 = time.perf_counter()
+            _pictures(out_dir, scene, model, observables)
+            self.timings["write"] += time.perf_counter() - t1
+        wall = time.perf_counter() - t_start
+        if out_dir is not None:
+            meta = {
+                "scene": scene.name,
+                "seed": scene.seed,
+                "dt": scene.dt,
+                "steps": model.steps,
+                "cells": model.grid.n_cells,
+                "solver": {
+                    "backend": "fipy",
+                    "linear_solver": {
+                        "lu": "scipy SuperLU (FiPy LinearLUSolver)",
+                        "cg": "scipy conjugate gradients (FiPy LinearCGSolver), "
+                        "criterion 'initial'",
+                    }[model.linear_method],
+                    "tolerance": scene.solver.tolerance,
+                    "stats": model.solver_stats(),
+                },
+                "wall_time_s": wall,
+                "timings_s": self.timings,
+                "seconds_per_step": self.timings["step"] / max(model.steps, 1),
+                "versions": _versions(),
+            }
+            atomic_write_text(out_dir / "run.json", json.dumps(meta, indent=2) + "\n")
+        return RunResult(scene, observables, model, out_dir, wall, self.timings)
 
 
 def run(
@@ -141,81 +315,83 @@ def run(
     Returns
     -------
     RunResult
+
+    Raises
+    ------
+    RunInterrupted
+        On SIGINT/SIGTERM, after writing a checkpoint that `resume` continues.
     """
     t_start = time.perf_counter()
     if not isinstance(scene, Scene):
         scene = load_scene(scene)
     out_dir = prepare_out(out, overwrite) if out is not None else None
-    times = output_times(scene.t_end, scene.output.every)
-    timings = {"build": 0.0, "step": 0.0, "sample": 0.0, "write": 0.0}
-
     if out_dir is not None:
         atomic_write_text(out_dir / "scene.toml", scene.to_toml())
-    t0 = time.perf_counter()
-    model = build(scene)
-    timings["build"] = time.perf_counter() - t0
-
-    sampler = ContinuumSampler()
-    log = MemoryLog(sampler.columns)
-    writers: list = [log]
+    r = _Run(scene, out_dir, progress)
     if out_dir is not None:
-        writers.append(CsvWriter(out_dir / "observables.csv", sampler.columns))
+        r.csv = CsvWriter(out_dir / "observables.csv", r.sampler.columns)
+    r.sample()
+    r.loop()
+    return r.finish(t_start)
 
-    def sample() -> None:
-        t1 = time.perf_counter()
-        row = sampler(model)
-        t2 = time.perf_counter()
-        for w in writers:
-            w.write(row)
-        timings["sample"] += t2 - t1
-        timings["write"] += time.perf_counter() - t2
 
-    bar = _progress(scene.t_end, progress, scene.name)
+def _load_checkpoint(path: Path) -> dict[str, np.ndarray]:
     try:
-        sample()
-        for t_out in times[1:]:
-            t1 = time.perf_counter()
-            model.advance(t_out, on_step=bar.update)
-            timings["step"] += time.perf_counter() - t1
-            bar.n = model.t
-            bar.refresh()
-            sample()
-    finally:
-        bar.close()
-        for w in writers[1:]:
-            w.close()
+        with np.load(path, allow_pickle=False) as data:
+            return {k: data[k] for k in data.files}
+    except FileNotFoundError:
+        raise SceneError(str(path), "no checkpoint: this folder is not a run") from None
+    except Exception as exc:  # zipfile/ValueError/OSError: a damaged file
+        raise SceneError(str(path), f"the checkpoint is damaged ({type(exc).__name__})") from None
 
-    observables = log.arrays()
-    if out_dir is not None:
-        t1 = time.perf_counter()
-        _save_checkpoint(out_dir / "checkpoint.npz", model, sampler)
-        if scene.output.png:
-            g = model.grid
-            u = bacteria_fraction(model.rho_b, model.c).reshape(g.ny, g.nx)
-            save_fraction_png(out_dir / "final.png", u, g.Lx, g.Ly, model.t, title=scene.name)
-            save_observables_plot(out_dir / "observables.png", observables, title=scene.name)
-        timings["write"] += time.perf_counter() - t1
-    wall = time.perf_counter() - t_start
-    if out_dir is not None:
-        meta = {
-            "scene": scene.name,
-            "seed": scene.seed,
-            "dt": scene.dt,
-            "steps": model.steps,
-            "cells": model.grid.n_cells,
-            "solver": {
-                "backend": "fipy",
-                "linear_solver": {
-                    "lu": "scipy SuperLU (FiPy LinearLUSolver)",
-                    "cg": "scipy conjugate gradients (FiPy LinearCGSolver), criterion 'initial'",
-                }[model.linear_method],
-                "tolerance": scene.solver.tolerance,
-                "stats": model.solver_stats(),
-            },
-            "wall_time_s": wall,
-            "timings_s": timings,
-            "seconds_per_step": timings["step"] / max(model.steps, 1),
-            "versions": _versions(),
-        }
-        atomic_write_text(out_dir / "run.json", json.dumps(meta, indent=2) + "\n")
-    return RunResult(scene, observables, model, out_dir, wall, timings)
+
+def resume(out: str | os.PathLike, progress: bool | None = None) -> RunResult:
+    """Continue a run from the checkpoint in its output folder, bit for bit.
+
+    Parameters
+    ----------
+    out : path
+        A folder written by `run` (it holds ``scene.toml``, ``observables.csv`` and
+        ``checkpoint.npz``).
+    """
+    t_start = time.perf_counter()
+    out_dir = Path(out)
+    scene_file = out_dir / "scene.toml"
+    if not out_dir.is_dir() or not scene_file.is_file():
+        raise SceneError(str(out_dir), "is not a run folder (no scene.toml)")
+    arrays = _load_checkpoint(out_dir / CHECKPOINT)
+    try:
+        name = str(arrays["scene_name"])
+        k, i, rows = int(arrays["run_k"]), int(arrays["run_i"]), int(arrays["run_rows"])
+    except KeyError as exc:
+        raise SceneError(str(out_dir / CHECKPOINT), f"the checkpoint lacks {exc}") from None
+    try:
+        data = tomllib.loads(scene_file.read_text(encoding="utf-8"))
+    except tomllib.TOMLDecodeError as exc:
+        raise SceneError(str(scene_file), f"is not valid TOML: {exc}") from None
+    scene = scene_from_dict(data, name=name)
+    r = _Run(scene, out_dir, progress)
+    try:
+        r.model.restore(arrays)
+    except (KeyError, ValueError) as exc:
+        raise SceneError(str(out_dir / CHECKPOINT), f"does not fit the scene: {exc}") from None
+    r.sampler.set_state(arrays["sampler"])
+    r.k, r.i, r.last_checkpoint_t = k, i, r.model.t
+    # keep the observables written up to the checkpoint, drop any later rows
+    csv_path = out_dir / "observables.csv"
+    try:
+        old = read_csv(csv_path)
+    except (OSError, ValueError) as exc:
+        raise SceneError(str(csv_path), f"cannot be read: {exc}") from None
+    if any(len(old.get(c, ())) < rows for c in r.sampler.columns):
+        raise SceneError(str(csv_path), "holds fewer rows than the checkpoint recorded")
+    for j in range(rows):
+        r.log.write({c: old[c][j] for c in r.sampler.columns})
+    with atomic_path(csv_path) as tmp:
+        w = CsvWriter(tmp, r.sampler.columns)
+        for row in r.log.rows:
+            w.write(row)
+        w.close()
+    r.csv = CsvWriter(csv_path, r.sampler.columns, append=True)
+    r.loop()
+    return r.finish(t_start)

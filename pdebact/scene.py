@@ -37,6 +37,9 @@ OUTPUT_SCHEMA = {
     "every": Param(
         "float", default=None, bound="positive", doc="sampling interval (default t_end/100)"
     ),
+    "checkpoint_every": Param(
+        "float", default=None, bound="positive", doc="checkpoint interval (default t_end/10)"
+    ),
     "png": Param("bool", default=True, doc="write PNG pictures and plots"),
     "vtk": Param("bool", default=False, doc="write a VTK time series for ParaView"),
 }
@@ -354,6 +357,8 @@ def scene_from_dict(
         raise SceneError(
             "output.every", f"is longer than scene.t_end ({output['every']} > {t_end})"
         )
+    if output["checkpoint_every"] is None:
+        output["checkpoint_every"] = t_end / 10.0
     dt = head["dt"]
     if dt == "auto":
         dt = auto_dt(kind, effects, initial, output["every"])

@@ -48,12 +48,13 @@ def _fmt(v: float) -> str:
 class CsvWriter:
     """Appends one row per sample to a CSV file and flushes it, so the file is always whole rows."""
 
-    def __init__(self, path: str | os.PathLike, columns: Sequence[str]) -> None:
+    def __init__(self, path: str | os.PathLike, columns: Sequence[str], append: bool = False):
         self.path = Path(path)
         self.columns = tuple(columns)
-        self._fh = open(self.path, "w", encoding="utf-8", newline="")
-        self._fh.write(",".join(self.columns) + "\n")
-        self._fh.flush()
+        self._fh = open(self.path, "a" if append else "w", encoding="utf-8", newline="")
+        if not append:
+            self._fh.write(",".join(self.columns) + "\n")
+            self._fh.flush()
 
     def write(self, row: dict[str, float]) -> None:
         self._fh.write(",".join(_fmt(row[c]) for c in self.columns) + "\n")
