@@ -26,12 +26,16 @@ def build(scene: Scene) -> Any:
 
     Returns
     -------
-    pdebact.continuum.ContinuumModel
-        For ``kind = "continuum"``.
+    pdebact.continuum.ContinuumModel or pdebact.agents.AgentModel
+        For ``kind = "continuum"`` or ``"agents"``.
     """
     effects = make_effects(scene)
     if scene.kind == "continuum":
         from .continuum import build_continuum
 
         return build_continuum(scene, effects)
+    if scene.kind == "agents":
+        from .agents import build_agents
+
+        return build_agents(scene, effects)
     raise ValueError(f"no model builder for scene kind {scene.kind!r}")  # pragma: no cover

@@ -67,17 +67,6 @@ def choose_linear_method(method: str, tolerance: float, sigma: float | None, dt:
     return "lu"
 
 
-def _restore_total(new: np.ndarray, target: float, weights: np.ndarray | None = None) -> float:
-    """Clip negatives to 0, scale so that ``sum(new·(1 + weights)) == target``; return k."""
-    np.maximum(new, 0.0, out=new)
-    total = new.sum() if weights is None else (new * (1.0 + weights)).sum()
-    if total > 0.0 and target > 0.0:
-        k = target / total
-        new *= k
-        return k
-    return 1.0
-
-
 class ContinuumModel:
     """A continuum model built from a scene: its grid, fields, equations and noise.
 
@@ -211,10 +200,10 @@ class ContinuumModel:
             c_new = self.equations["c"].solve(dt)
             if self.gamma > 0:
                 weights = dt * self.gamma * rho_b_old
-                _restore_total(c_new, c_old_total, weights)
+                fvm.restore_total(c_new, c_old_total, weights)
                 gain = weights * c_new
             else:
-                _restore_total(c_new, c_old_total)
+                fvm.restore_total(c_new, c_old_total)
             fvm.set_values(self._c, c_new)
 
         if "rho_b" in self.equations:
@@ -223,7 +212,7 @@ class ContinuumModel:
                 fvm.set_values(self._transfer, gain / dt)
                 target += gain.sum()
             rho_b_new = self.equations["rho_b"].solve(dt)
-            _restore_total(rho_b_new, target)
+            fvm.restore_total(rho_b_new, target)
             fvm.set_values(self._rho_b, rho_b_new)
         self.t += dt
         self.steps += 1

@@ -142,3 +142,73 @@ class Noise(Effect):
 
     def contribute(self, spec: ContinuumSpec) -> None:
         spec.noise = DemographicNoise(self.mu, self.scaling)
+
+
+# --------------------------------------------------------------------------- agent effects
+# Units: µm, hours, Pa. Defaults are the paper's Table I.
+
+
+@register
+class Mechanics(Effect):
+    r"""Hertz repulsion between overlapping rods, overdamped motion.
+
+    :math:`F = E d_0^{1/2} h^{3/2}` between the closest points of the axes (overlap h),
+    :math:`\dot{\bm r} = \bm F/(\zeta l)`, :math:`\omega = 12\tau/(\zeta l^3)`; adaptive explicit
+    sub-steps that move no cell more than ``max_move`` × d0.
+    """
+
+    name = "mechanics"
+    kind = "agents"
+    params = {
+        "E": Param("float", default=3e5, bound="positive", doc="elastic modulus, Pa"),
+        "zeta": Param("float", default=200.0, bound="positive", doc="friction per length, Pa·h"),
+        "max_move": Param(
+            "float", default=0.01, bound="positive", doc="largest sub-step move, fraction of d0"
+        ),
+    }
+
+    def contribute(self, spec: Any) -> None:
+        spec.mechanics = dict(self.values)
+
+
+@register
+class AgentGrowth(Effect):
+    r"""Growth :math:`dl/dt = \phi (A/\bar A) f(c)` up to ``l_max``, division at rate ``k_div``."""
+
+    name = "growth"
+    kind = "agents"
+    params = {
+        "phi": Param("float", default=1.5, bound="positive", doc="linear growth rate, µm/h"),
+        "l_max": Param("float", default=3.0, bound="positive", doc="length at division, µm"),
+        "k_div": Param("float", default=0.1, bound="positive", doc="division rate, 1/h"),
+        "kick": Param(
+            "float", default=0.1, bound="nonnegative", doc="daughter kick half-width, rad"
+        ),
+    }
+
+    def contribute(self, spec: Any) -> None:
+        spec.growth = dict(self.values)
+
+
+@register
+class AgentConsumption(Effect):
+    r"""Nutrient uptake :math:`k_c A_i f(c(\bm r_i))` by every cell, implicit (linearised Monod)."""
+
+    name = "consumption"
+    kind = "agents"
+    params = {"k_c": Param("float", default=6.0, bound="positive", doc="consumption rate, 1/h")}
+
+    def contribute(self, spec: Any) -> None:
+        spec.consumption = dict(self.values)
+
+
+@register
+class AgentNutrientDiffusion(Effect):
+    r"""Nutrient diffusion :math:`D\nabla^2 c` on the periodic FiPy grid, implicit."""
+
+    name = "nutrient_diffusion"
+    kind = "agents"
+    params = {"D": Param("float", default=1.0, bound="positive", doc="diffusivity, µm²/h")}
+
+    def contribute(self, spec: Any) -> None:
+        spec.nutrient_diffusion = dict(self.values)

@@ -58,10 +58,16 @@ class Grid:
         return (np.arange(self.ny) + 0.5) * self.dy
 
 
-def rectangle(Lx: float, Ly: float, nx: int, ny: int, periodic_x: bool = False) -> Grid:
-    """A uniform rectangular grid: no-flux (Neumann) sides, or periodic left-right."""
+def rectangle(
+    Lx: float, Ly: float, nx: int, ny: int, periodic_x: bool = False, periodic_y: bool = False
+) -> Grid:
+    """A uniform rectangular grid: no-flux (Neumann) sides, periodic left-right, or periodic."""
     dx, dy = Lx / nx, Ly / ny
-    if periodic_x:
+    if periodic_x and periodic_y:
+        mesh = fp.PeriodicGrid2D(dx=dx, dy=dy, nx=nx, ny=ny)
+    elif periodic_y:
+        mesh = fp.PeriodicGrid2DTopBottom(dx=dx, dy=dy, nx=nx, ny=ny)
+    elif periodic_x:
         mesh = fp.PeriodicGrid2DLeftRight(dx=dx, dy=dy, nx=nx, ny=ny)
     else:
         mesh = fp.Grid2D(dx=dx, dy=dy, nx=nx, ny=ny)  # a UniformGrid2D for scalar dx, dy
@@ -81,6 +87,22 @@ def values(var: object) -> np.ndarray:
 def set_values(var: object, array: np.ndarray) -> None:
     """Overwrite the cell values of a FiPy variable."""
     var.setValue(array)
+
+
+def restore_total(new: np.ndarray, target: float, weights: np.ndarray | None = None) -> float:
+    """Clip negatives to 0, scale so that ``sum(new·(1 + weights)) == target``; return k.
+
+    After an iterative solve of an operator that conserves its field, this removes the mass the
+    solver's residual leaked (a relative change of the order of the tolerance) and the values it
+    left slightly negative, so the total is conserved to round-off and the field is ≥ 0.
+    """
+    np.maximum(new, 0.0, out=new)
+    total = new.sum() if weights is None else (new * (1.0 + weights)).sum()
+    if total > 0.0 and target > 0.0:
+        k = target / total
+        new *= k
+        return k
+    return 1.0
 
 
 @dataclass(frozen=True)
@@ -161,6 +183,8 @@ class ImplicitEquation:
                 new /= 1.0 + dt * np.asarray(self.sink.value)
             set_values(self.var, new)
             return new
+        if self.source is None and not np.any(self.var.value):
+            return values(self.var)  # a zero field stays zero (FiPy's criterion would divide 0/0)
         self._equation.solve(var=self.var, dt=dt, solver=self._solver)
         conv = getattr(self._solver, "convergence", None)
         self.iterations += int(getattr(conv, "iterations", 0) or 0)

@@ -33,7 +33,7 @@ import numpy as np
 from .builder import build
 from .errors import SceneError
 from .observables import ContinuumSampler, bacteria_fraction
-from .pictures import save_fraction_png, save_observables_plot
+from .pictures import save_colony_png, save_fraction_png, save_observables_plot
 from .scene import Scene, load_scene, scene_from_dict
 from .writers import CsvWriter, MemoryLog, atomic_path, atomic_write_text, read_csv
 
@@ -103,7 +103,7 @@ def prepare_out(out: str | os.PathLike, overwrite: bool = False) -> Path:
         raise SceneError(str(path), "already holds a run (use --overwrite to replace it)")
     path.mkdir(parents=True, exist_ok=True)
     if overwrite:
-        for name in (*RUN_MARKERS, CHECKPOINT, "run.json"):
+        for name in (*RUN_MARKERS, CHECKPOINT, "run.json", "fields.pvd", "cells.pvd"):
             with contextlib.suppress(FileNotFoundError):
                 (path / name).unlink()
     return path
@@ -158,14 +158,53 @@ def _stop_on_signals():
 
 
 def _sampler_for(scene: Scene):
+    if scene.kind == "agents":
+        from .agent_observables import AgentSampler
+
+        return AgentSampler()
     return ContinuumSampler()
 
 
-def _pictures(out_dir: Path, scene: Scene, model, observables) -> None:
+def _final_outputs(out_dir: Path, scene: Scene, model, observables) -> None:
+    """What a run writes at its end: pictures, and for agents the final cells."""
     g = model.grid
-    u = bacteria_fraction(model.rho_b, model.c).reshape(g.ny, g.nx)
-    save_fraction_png(out_dir / "final.png", u, g.Lx, g.Ly, model.t, title=scene.name)
-    save_observables_plot(out_dir / "observables.png", observables, title=scene.name)
+    if scene.kind == "agents":
+        st = model.cells
+        lines = ["x,y,theta,length"] + [
+            f"{a!r},{b!r},{c!r},{d!r}"
+            for a, b, c, d in zip(
+                st.x.tolist(), st.y.tolist(), st.theta.tolist(), st.length.tolist(), strict=True
+            )
+        ]
+        atomic_write_text(out_dir / "final_cells.csv", "\n".join(lines) + "\n")
+        if scene.output.png:
+            save_colony_png(
+                out_dir / "final.png", st.x, st.y, st.theta, st.length, model.params.d0,
+                model.growth_rates(), model.c.reshape(g.ny, g.nx), g.Lx, g.Ly, model.t,
+                title=scene.name,
+            )  # fmt: skip
+            save_observables_plot(
+                out_dir / "observables.png", observables, title=scene.name,
+                columns=("n_cells", "covered_area", "front_position", "roughness",
+                         "nutrient_total"),
+            )  # fmt: skip
+        return
+    if scene.output.png:
+        u = bacteria_fraction(model.rho_b, model.c).reshape(g.ny, g.nx)
+        save_fraction_png(out_dir / "final.png", u, g.Lx, g.Ly, model.t, title=scene.name)
+        save_observables_plot(out_dir / "observables.png", observables, title=scene.name)
+
+
+def vtk_fields(model, kind: str) -> dict[str, np.ndarray]:
+    """The cell fields written to ``fields.pvd``: continuum ρ_B, c, ρ, u; agents c, cell area."""
+    if kind == "agents":
+        import particles
+
+        g, st = model.grid, model.cells
+        area = particles.deposit(st.x, st.y, model.areas(), g.nx, g.ny, g.Lx, g.Ly)
+        return {"c": model.c, "cell_area_fraction": area}
+    rho_b, c = model.rho_b, model.c
+    return {"rho_B": rho_b, "c": c, "rho": rho_b + c, "u": bacteria_fraction(rho_b, c)}
 
 
 class _Run:
@@ -183,11 +222,41 @@ class _Run:
         self.sampler = _sampler_for(scene)
         self.log = MemoryLog(self.sampler.columns)
         self.csv: CsvWriter | None = None
+        self.vtk: list = []  # VTK series writers (output.vtk)
         self.k = 1  # index of the output time being stepped to
         self.i = 0  # steps done inside the current interval
         self.last_checkpoint_t = 0.0
 
     # -------------------------------------------------------------- output
+
+    def open_vtk(self, resume: bool = False) -> None:
+        """Start (or, on resume, reopen up to the model's time) the VTK series of this run."""
+        if self.out_dir is None or not self.scene.output.vtk:
+            return
+        from .vtk import CellSeries, FieldSeries
+
+        mesh = self.model.grid.mesh
+        if resume:
+            self.vtk = [FieldSeries.resume(self.out_dir, mesh, t_max=self.model.t)]
+            if self.scene.kind == "agents":
+                self.vtk.append(CellSeries.resume(self.out_dir, t_max=self.model.t))
+        else:
+            self.vtk = [FieldSeries(self.out_dir, mesh)]
+            if self.scene.kind == "agents":
+                self.vtk.append(CellSeries(self.out_dir))
+
+    def write_vtk(self) -> None:
+        if not self.vtk:
+            return
+        m = self.model
+        self.vtk[0].write(m.t, vtk_fields(m, self.scene.kind))
+        if len(self.vtk) > 1:
+            st = m.cells
+            self.vtk[1].write(
+                m.t, st.x, st.y, st.theta, st.length, m.params.d0,
+                {"growth_rate": m.growth_rates(), "id": st.id.copy(),
+                 "ready": st.ready.astype(np.uint8)},
+            )  # fmt: skip
 
     def sample(self) -> None:
         t1 = time.perf_counter()
@@ -196,6 +265,7 @@ class _Run:
         self.log.write(row)
         if self.csv is not None:
             self.csv.write(row)
+        self.write_vtk()
         self.timings["sample"] += t2 - t1
         self.timings["write"] += time.perf_counter() - t2
 
@@ -262,9 +332,9 @@ class _Run:
     def finish(self, t_start: float) -> RunResult:
         observables = self.log.arrays()
         scene, model, out_dir = self.scene, self.model, self.out_dir
-        if out_dir is not None and scene.output.png:
+        if out_dir is not None:
             t1 = time.perf_counter()
-            _pictures(out_dir, scene, model, observables)
+            _final_outputs(out_dir, scene, model, observables)
             self.timings["write"] += time.perf_counter() - t1
         wall = time.perf_counter() - t_start
         if out_dir is not None:
@@ -273,7 +343,7 @@ class _Run:
                 "seed": scene.seed,
                 "dt": scene.dt,
                 "steps": model.steps,
-                "cells": model.grid.n_cells,
+                "grid_cells": model.grid.n_cells,
                 "solver": {
                     "backend": "fipy",
                     "linear_solver": {
@@ -330,6 +400,7 @@ def run(
     r = _Run(scene, out_dir, progress)
     if out_dir is not None:
         r.csv = CsvWriter(out_dir / "observables.csv", r.sampler.columns)
+    r.open_vtk()
     r.sample()
     r.loop()
     return r.finish(t_start)
@@ -387,11 +458,9 @@ def resume(out: str | os.PathLike, progress: bool | None = None) -> RunResult:
         raise SceneError(str(csv_path), "holds fewer rows than the checkpoint recorded")
     for j in range(rows):
         r.log.write({c: old[c][j] for c in r.sampler.columns})
-    with atomic_path(csv_path) as tmp:
-        w = CsvWriter(tmp, r.sampler.columns)
-        for row in r.log.rows:
-            w.write(row)
-        w.close()
+    lines = csv_path.read_text(encoding="utf-8").splitlines(keepends=True)
+    atomic_write_text(csv_path, "".join(lines[: rows + 1]))  # header + the rows kept, verbatim
     r.csv = CsvWriter(csv_path, r.sampler.columns, append=True)
+    r.open_vtk(resume=True)
     r.loop()
     return r.finish(t_start)

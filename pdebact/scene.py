@@ -73,6 +73,27 @@ CONTINUUM_INITIAL = {
     "b": Param("float", default=1.0, doc="initial front position y"),
 }
 
+AGENT_DOMAIN = {
+    "Lx": Param("float", bound="positive", doc="box width, µm"),
+    "Ly": Param("float", bound="positive", doc="box height, µm"),
+    "nx": Param("int", bound="positive", doc="nutrient grid cells along x"),
+    "ny": Param("int", bound="positive", doc="nutrient grid cells along y"),
+    "boundary": Param("str", default="periodic", choices=("periodic",), doc="agents: periodic"),
+}
+
+AGENT_INITIAL = {
+    "C0": Param("float", bound="nonnegative", doc="initial nutrient (half-saturation units)"),
+    "inoculum": Param("str", default="line", choices=("line", "cells"), doc="initial cells"),
+    "n_cells": Param("int", default=300, bound="positive", doc="line: number of cells"),
+    "y0": Param("float", default=None, doc="line: height of the line, µm (default Ly/2)"),
+    "strip": Param(
+        "float", default=None, bound="positive", doc="line: strip height (default l_max)"
+    ),
+    "length": Param("float", default=None, bound="positive", doc="initial cylinder length, µm"),
+    "d0": Param("float", default=1.0, bound="positive", doc="cell diameter, µm"),
+    "cells": Param("cells", default=None, doc="cells: list of [x, y, theta, l] rows"),
+}
+
 #: FiPy holds about 1.7 kB per cell for two equations with CG (measured, notes/stack.md);
 #: the estimate keeps a margin for the solver's work arrays and the output.
 FIPY_BYTES_PER_CELL = 2500
@@ -86,7 +107,10 @@ class KindSpec:
     initial: Mapping[str, Param]
 
 
-KINDS: dict[str, KindSpec] = {"continuum": KindSpec(CONTINUUM_DOMAIN, CONTINUUM_INITIAL)}
+KINDS: dict[str, KindSpec] = {
+    "continuum": KindSpec(CONTINUUM_DOMAIN, CONTINUUM_INITIAL),
+    "agents": KindSpec(AGENT_DOMAIN, AGENT_INITIAL),
+}
 
 TOP_LEVEL = ("scene", "domain", "initial", "effects", "output", "solver")
 
@@ -282,6 +306,9 @@ def auto_dt(
     error in the growth rate (and in the front speed) near 1%; and by the noise step, whose
     splitting error grows with :math:`\Delta t` too. Never longer than the output interval.
     """
+    if kind == "agents":
+        # the coupling step of growth, division and nutrient; mechanics sub-steps adapt inside it
+        return float(min(every, 0.01))
     dt = every
     if "growth" in effects:
         rate = effects["growth"]["gamma"] * max(initial.get("C0", 1.0), 1e-12)
@@ -367,6 +394,8 @@ def scene_from_dict(
 
     if kind == "continuum":
         _check_continuum(domain, initial, check_memory)
+    else:
+        _check_agents(domain, initial, effects)
 
     return Scene(
         name=name,
@@ -398,6 +427,38 @@ def _check_continuum(domain: dict, initial: dict, check_memory: bool) -> None:
                 f"a {domain['nx']}x{domain['ny']} grid needs about {need / 2**30:.1f} GiB "
                 f"with the FiPy solver, but {have / 2**30:.1f} GiB is available",
             )
+
+
+def _check_agents(domain: dict, initial: dict, effects: dict) -> None:
+    Lx, Ly, d0 = domain["Lx"], domain["Ly"], initial["d0"]
+    l_max = effects.get("growth", {}).get("l_max", 3.0)
+    if "growth" in effects and l_max <= d0:
+        raise SceneError("effects.growth.l_max", f"must exceed the cell diameter initial.d0 = {d0}")
+    if initial["length"] is None:
+        initial["length"] = 0.5 * (l_max - d0) if l_max > d0 else d0
+    if initial["length"] > l_max and "growth" in effects:
+        raise SceneError("initial.length", f"must not exceed effects.growth.l_max = {l_max}")
+    if 2.0 * (initial["length"] + d0) > min(Lx, Ly):
+        raise SceneError("domain", "the box must be at least twice as long as a cell plus d0")
+    if initial["inoculum"] == "cells":
+        if initial["cells"] is None:
+            raise SceneError("initial.cells", 'is required with inoculum = "cells"')
+        for i, (x, y, _, ln) in enumerate(initial["cells"]):
+            if not (0.0 <= x < Lx and 0.0 <= y < Ly):
+                raise SceneError(
+                    f"initial.cells[{i}]", f"({x}, {y}) lies outside the box [0, {Lx}) x [0, {Ly})"
+                )
+            if ln < 0 or ("growth" in effects and ln > l_max):
+                raise SceneError(f"initial.cells[{i}]", f"length {ln} is not in [0, l_max]")
+    else:
+        if initial["cells"] is not None:
+            raise SceneError("initial.cells", 'is given but inoculum is "line" (use "cells")')
+        if initial["y0"] is None:
+            initial["y0"] = 0.5 * Ly
+        if not 0.0 <= initial["y0"] < Ly:
+            raise SceneError("initial.y0", f"must lie inside the box [0, {Ly})")
+        if initial["strip"] is None:
+            initial["strip"] = l_max
 
 
 def load_scene(

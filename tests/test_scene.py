@@ -24,11 +24,11 @@ BASE = {
 
 def test_builtin_scenes_load_and_include_the_documented_ones():
     names = set(builtin_scenes())
-    assert {"fisher-front", "snb-front", "snbnl-fingers"} <= names
+    assert {"fisher-front", "snb-front", "snbnl-fingers", "agents-line", "agents-paper"} <= names
     for name in names:
         scene = load_scene(name)
         assert scene.name == name
-        assert scene.kind == "continuum"
+        assert scene.kind in ("continuum", "agents")
 
 
 def test_defaults_are_filled_and_scene_is_frozen():

@@ -1,0 +1,486 @@
+r"""Overdamped mechanics with an adaptive explicit Euler step.
+
+Equations of motion (paper Eqs. 2.2–2.3), for each cell with total contact force F and torque τ
+(:mod:`particles.forces`):
+
+    dr/dt = F / (ζ l),        dθ/dt = ω = 12 τ / (ζ l³)          (µm/h, rad/h)
+
+with ζ the friction per unit length (Pa·h) and l the cylinder length. To keep the mobility finite
+for very short rods we use the guarded length ``l_eff = max(l, d0)`` in both equations (a rod
+shorter than its diameter is dragged like a rod of length d0). With the paper's parameters every
+cell has ``l >= l_d = d0``, so the guard never changes the paper's dynamics.
+
+Adaptive step
+-------------
+Forces are evaluated at the current positions and every cell moves by one explicit Euler step
+(``r += dt v``, ``θ += dt ω``, positions wrapped into the box). The step is
+
+    dt = min(t_remaining,
+             max_move d0 / max_i |v_i|,                       (centre displacement)
+             max_move d0 / max_i |ω_i| (l_i/2 + r0),           (cap-tip displacement by rotation)
+             safety / max_i Λ_i)                               (stiffness)
+
+The first two bounds say that no cell centre and no cap tip moves more than ``max_move d0`` in a
+step. They control the accuracy: for a relaxing Hertz pair, ``dh/dt = -a h^{3/2}``, expanding one
+Euler step in ``u = h^{-1/2}`` gives a relative excess of ``(3/2) max_move d0 / h`` per unit of
+``u``, i.e. a relative error of h of about ``max_move d0 / h`` once h has decayed well below h0.
+
+The third bound is a stability (stiffness) bound. Linearising the contact forces, the
+displacements obey ``dq/dt = -M K q`` with M the (diagonal) mobility and ``K = Σ_c k_c g_c g_cᵀ``
+(``k_c = dF/dh``, ``g_c = ∂h_c/∂q``). The eigenvalues of MK are those of
+``Σ_c k_c v_c v_cᵀ``, ``v_c = M^{1/2} g_c``, and Cauchy–Schwarz on each contact term gives
+``xᵀ(Σ_c k_c v_c v_cᵀ)x <= Σ_i |x_i|² Σ_{c∋i} k_c |v_c|²``, so the spectral radius is at most
+``max_i Λ_i`` with ``Λ_i = Σ_{c∋i} k_c (μ_i + μ_j)`` and ``μ = |v_c,i|²`` the normal mobility of
+the contact point (translation plus rotation). Explicit Euler is stable for ``Λ dt < 2`` and
+non-oscillatory for ``Λ dt < 1``; ``safety = 0.5`` keeps a jammed colony (large stiffness, small
+velocities) from the Euler instability that the displacement bounds cannot see. (The geometric
+stiffness ``~F/r`` from the rotation of the contact normal is smaller by ``~h/d0`` and is
+ignored.) For Hertz contacts ``k ∝ h^{1/2}`` so this bound is mild for small overlaps; the
+stiff-contact estimate ``0.01 ζ/E ≈ 7e-6 h`` of fixed-step codes is far more conservative.
+
+Neighbour list
+--------------
+Inside :func:`relax` a Verlet list of pairs whose axis distance is below ``d0 + skin`` is built
+from a periodic cell list (cutoff ``max(l) + d0 + skin``). Any point of an axis moves by at most
+``|Δr| + (l/2)|Δθ|`` since the last build, so an axis distance changes by at most the sum of two
+such bounds; the list is rebuilt when the two largest bounds add up to more than ``skin``. Lengths
+do not change inside :func:`relax`. At every rebuild the working copies of the cells are
+counting-sorted by bin, so that neighbours are close in memory whatever the storage order of the
+state (daughters are appended at the end); the result is written back in the caller's order. The
+whole sub-step loop runs inside one numba function and allocates nothing per sub-step.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numba
+import numpy as np
+
+from .forces import (
+    _pair_forces,
+    contact_forces_reference,
+    contact_stiffness_reference,
+)
+from .geometry import segment_closest_reference
+from .neighbours import _bin_sort, _sorted_pairs, brute_force_pairs
+from .params import CellParams
+from .state import Box, CellState
+
+__all__ = [
+    "RelaxInfo",
+    "choose_dt",
+    "relax",
+    "relax_reference",
+    "velocities",
+]
+
+
+@dataclass(frozen=True)
+class RelaxInfo:
+    """Diagnostics of a :func:`relax` call.
+
+    Attributes
+    ----------
+    t : float
+        Time integrated (h); equals ``t_span`` unless ``max_steps`` stopped the run.
+    n_steps : int
+        Number of sub-steps (force evaluations).
+    n_rebuilds : int
+        Number of neighbour-list builds (including the first).
+    max_overlap : float
+        Largest overlap h (µm) seen at any sub-step.
+    final_overlap : float
+        Largest overlap h (µm) at the last force evaluation.
+    dt_min, dt_max : float
+        Smallest and largest sub-step (h).
+    limits : tuple of int
+        How many sub-steps were set by each bound: (end of the span, centre displacement,
+        tip rotation, stiffness).
+    """
+
+    t: float
+    n_steps: int
+    n_rebuilds: int
+    max_overlap: float
+    final_overlap: float
+    dt_min: float
+    dt_max: float
+    limits: tuple[int, int, int, int] = (0, 0, 0, 0)
+
+
+def velocities(
+    fx, fy, tau, length, params: CellParams
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Overdamped velocities ``v = F/(ζ l_eff)``, ``ω = 12 τ/(ζ l_eff³)``, ``l_eff = max(l, d0)``.
+
+    Returns ``(vx, vy, omega)`` in µm/h and rad/h.
+    """
+    le = np.maximum(np.asarray(length, np.float64), params.d0)
+    zl = params.zeta * le
+    return np.asarray(fx) / zl, np.asarray(fy) / zl, 12.0 * np.asarray(tau) / (zl * le * le)
+
+
+def choose_dt(vx, vy, omega, length, lam, params: CellParams, t_remaining: float) -> float:
+    """Adaptive sub-step (h): the minimum of ``t_remaining`` and the three bounds above.
+
+    Parameters
+    ----------
+    vx, vy, omega : ndarray
+        Velocities (µm/h) and angular velocities (rad/h).
+    length : ndarray
+        Cylinder lengths (µm).
+    lam : ndarray
+        Stiffness bounds Λ (1/h) per cell (:func:`particles.forces.contact_stiffness`).
+    params : CellParams
+    t_remaining : float
+        Time left in the span (h).
+    """
+    dt = float(t_remaining)
+    step = params.max_move * params.d0
+    v = np.sqrt(np.asarray(vx) ** 2 + np.asarray(vy) ** 2)
+    if v.size:
+        vmax = float(v.max())
+        wmax = float((np.abs(omega) * (0.5 * np.asarray(length) + params.r0)).max())
+        lmax = float(np.max(lam))
+        if vmax > 0 and step / vmax < dt:
+            dt = step / vmax
+        if wmax > 0 and step / wmax < dt:
+            dt = step / wmax
+        if lmax > 0 and params.safety / lmax < dt:
+            dt = params.safety / lmax
+    return dt
+
+
+@numba.njit(cache=True)
+def _rebuild(wx, wy, wth, ux, uy, half, ileff, perm, tmp, itmp, Lx, Ly, cutoff, d0, skin, pi, pj):
+    """Sort the working arrays by bin (memory locality) and build the Verlet list on them."""
+    n = wx.size
+    nbx = max(1, int(np.floor(Lx / cutoff)))
+    nby = max(1, int(np.floor(Ly / cutoff)))
+    start, order = _bin_sort(wx, wy, n, Lx, Ly, nbx, nby)
+    for arr in (wx, wy, wth, ux, uy, half, ileff):
+        for a in range(n):
+            tmp[a] = arr[order[a]]
+        arr[:] = tmp
+    for a in range(n):
+        itmp[a] = perm[order[a]]
+    perm[:] = itmp
+    return _sorted_pairs(
+        wx, wy, ux, uy, half, Lx, Ly, nbx, nby, start, cutoff, d0, skin, True, pi, pj
+    )
+
+
+@numba.njit(cache=True)
+def _relax_kernel(
+    x, y, theta, length, n, Lx, Ly, d0, E, zeta, max_move, safety, skin, t_span, max_steps
+):
+    """Integrate the overdamped mechanics of cells ``0..n-1`` in place (see module docstring).
+
+    Works on bin-sorted copies (re-sorted at every neighbour-list rebuild) and writes the result
+    back in the original order. Returns
+    ``(t, n_steps, n_rebuilds, max_overlap, final_overlap, dt_min, dt_max, limits)``.
+    """
+    r0 = 0.5 * d0
+    step = max_move * d0
+    izeta = 1.0 / zeta
+    wx = np.empty(n)
+    wy = np.empty(n)
+    wth = np.empty(n)
+    ux = np.empty(n)
+    uy = np.empty(n)
+    half = np.empty(n)
+    ileff = np.empty(n)
+    perm = np.empty(n, dtype=np.int64)
+    tmp = np.empty(n)
+    itmp = np.empty(n, dtype=np.int64)
+    fx = np.zeros(n)
+    fy = np.zeros(n)
+    tau = np.zeros(n)
+    lam = np.zeros(n)
+    ax = np.zeros(n)
+    ay = np.zeros(n)
+    ath = np.zeros(n)
+    lmax = 0.0
+    for i in range(n):
+        xi = x[i]
+        yi = y[i]
+        if xi < 0.0 or xi >= Lx:
+            xi -= Lx * np.floor(xi / Lx)
+            if xi >= Lx:
+                xi = 0.0
+        if yi < 0.0 or yi >= Ly:
+            yi -= Ly * np.floor(yi / Ly)
+            if yi >= Ly:
+                yi = 0.0
+        wx[i] = xi
+        wy[i] = yi
+        wth[i] = theta[i]
+        ux[i] = np.cos(theta[i])
+        uy[i] = np.sin(theta[i])
+        half[i] = 0.5 * length[i]
+        ileff[i] = 1.0 / max(length[i], d0)
+        perm[i] = i
+        if length[i] > lmax:
+            lmax = length[i]
+    cutoff = lmax + d0 + skin
+    pi = np.empty(max(16, 4 * n), dtype=np.int64)
+    pj = np.empty(max(16, 4 * n), dtype=np.int64)
+    pi, pj, npairs = _rebuild(
+        wx, wy, wth, ux, uy, half, ileff, perm, tmp, itmp, Lx, Ly, cutoff, d0, skin, pi, pj
+    )
+    n_rebuilds = 1
+    t = 0.0
+    n_steps = 0
+    hmax_all = 0.0
+    hmax = 0.0
+    dt_min = np.inf
+    dt_max = 0.0
+    limits = np.zeros(4, dtype=np.int64)
+    while t < t_span and n_steps < max_steps:
+        hmax, nc = _pair_forces(
+            wx, wy, ux, uy, half, ileff, pi, pj, npairs, Lx, Ly, d0, E, zeta, fx, fy, tau, lam, True
+        )
+        n_steps += 1
+        if hmax > hmax_all:
+            hmax_all = hmax
+        remaining = t_span - t
+        if nc == 0:
+            # nothing touches: nothing moves for the rest of the span
+            dt_min = min(dt_min, remaining)
+            dt_max = max(dt_max, remaining)
+            limits[0] += 1
+            t = t_span
+            break
+        vmax2 = 0.0
+        wmax = 0.0
+        lammax = 0.0
+        for i in range(n):
+            il = ileff[i]
+            mob = izeta * il  # 1/(ζ l)
+            vx = fx[i] * mob
+            vy = fy[i] * mob
+            w = 12.0 * tau[i] * mob * il * il
+            fx[i] = vx
+            fy[i] = vy
+            tau[i] = w
+            v2 = vx * vx + vy * vy
+            if v2 > vmax2:
+                vmax2 = v2
+            wt = abs(w) * (half[i] + r0)
+            if wt > wmax:
+                wmax = wt
+            if lam[i] > lammax:
+                lammax = lam[i]
+            lam[i] = 0.0
+        dt = remaining
+        which = 0
+        vmax = np.sqrt(vmax2)
+        if vmax > 0.0 and step / vmax < dt:
+            dt = step / vmax
+            which = 1
+        if wmax > 0.0 and step / wmax < dt:
+            dt = step / wmax
+            which = 2
+        if lammax > 0.0 and safety / lammax < dt:
+            dt = safety / lammax
+            which = 3
+        limits[which] += 1
+        last = dt >= remaining
+        if dt < dt_min:
+            dt_min = dt
+        if dt > dt_max:
+            dt_max = dt
+        m1 = 0.0
+        m2 = 0.0
+        for i in range(n):
+            vx = fx[i]
+            vy = fy[i]
+            w = tau[i]
+            fx[i] = 0.0
+            fy[i] = 0.0
+            tau[i] = 0.0
+            if vx != 0.0 or vy != 0.0 or w != 0.0:
+                ddx = vx * dt
+                ddy = vy * dt
+                xi = wx[i] + ddx
+                yi = wy[i] + ddy
+                if xi < 0.0 or xi >= Lx:
+                    xi -= Lx * np.floor(xi / Lx)
+                    if xi >= Lx:
+                        xi = 0.0
+                if yi < 0.0 or yi >= Ly:
+                    yi -= Ly * np.floor(yi / Ly)
+                    if yi >= Ly:
+                        yi = 0.0
+                wx[i] = xi
+                wy[i] = yi
+                if w != 0.0:
+                    dth = w * dt
+                    th = wth[i] + dth
+                    wth[i] = th
+                    ux[i] = np.cos(th)
+                    uy[i] = np.sin(th)
+                    ath[i] += dth
+                ax[i] += ddx
+                ay[i] += ddy
+            disp = np.sqrt(ax[i] * ax[i] + ay[i] * ay[i]) + half[i] * abs(ath[i])
+            if disp > m1:
+                m2 = m1
+                m1 = disp
+            elif disp > m2:
+                m2 = disp
+        if last:
+            t = t_span
+        else:
+            t += dt
+        if m1 + m2 > skin and t < t_span and n_steps < max_steps:
+            pi, pj, npairs = _rebuild(
+                wx, wy, wth, ux, uy, half, ileff, perm, tmp, itmp, Lx, Ly, cutoff, d0, skin, pi, pj
+            )
+            n_rebuilds += 1
+            for i in range(n):
+                ax[i] = 0.0
+                ay[i] = 0.0
+                ath[i] = 0.0
+    for a in range(n):
+        i = perm[a]
+        x[i] = wx[a]
+        y[i] = wy[a]
+        theta[i] = wth[a]
+    if dt_min == np.inf:
+        dt_min = 0.0
+    return t, n_steps, n_rebuilds, hmax_all, hmax, dt_min, dt_max, limits
+
+
+def _check_box(state: CellState, params: CellParams, box: Box) -> float:
+    lmax = float(state.length.max()) if state.n else 0.0
+    need = 2.0 * (lmax + params.d0)
+    if min(box.Lx, box.Ly) < need:
+        raise ValueError(
+            f"box {box.Lx} x {box.Ly} too small for rods of length {lmax}: minimum image needs "
+            f"L >= 2 (l + d0) = {need}"
+        )
+    # the Verlet cutoff must also satisfy L >= 2 cutoff
+    return max(0.0, min(params.skin, 0.5 * min(box.Lx, box.Ly) - lmax - params.d0))
+
+
+def relax(
+    state: CellState,
+    params: CellParams,
+    box: Box,
+    t_span: float,
+    *,
+    max_steps: int | None = None,
+) -> tuple[CellState, RelaxInfo]:
+    """Integrate the overdamped mechanics over ``t_span`` hours by adaptive Euler sub-steps.
+
+    Parameters
+    ----------
+    state : CellState
+        Cells; donated (updated in place and returned).
+    params : CellParams
+        Uses ``d0, E, zeta, max_move, safety, skin``.
+    box : Box
+        Periodic box; needs ``min(Lx, Ly) >= 2 (max l + d0)`` so that the minimum image is the
+        only image in contact.
+    t_span : float
+        Time to integrate (h), >= 0.
+    max_steps : int, optional
+        Stop after this many sub-steps even if ``t_span`` is not reached (``info.t`` tells).
+
+    Returns
+    -------
+    state : CellState
+        The same object, positions (wrapped into the box) and orientations updated.
+    info : RelaxInfo
+        Number of sub-steps and rebuilds, overlaps, step sizes.
+    """
+    if not t_span >= 0:
+        raise ValueError(f"t_span must be >= 0, got {t_span}")
+    ms = np.iinfo(np.int64).max if max_steps is None else int(max_steps)
+    if state.n == 0 or t_span == 0 or ms <= 0:
+        return state, RelaxInfo(0.0, 0, 0, 0.0, 0.0, 0.0, 0.0)
+    skin = _check_box(state, params, box)
+    out = _relax_kernel(
+        state._x,
+        state._y,
+        state._theta,
+        state._length,
+        state.n,
+        box.Lx,
+        box.Ly,
+        params.d0,
+        params.E,
+        params.zeta,
+        params.max_move,
+        params.safety,
+        skin,
+        float(t_span),
+        ms,
+    )
+    t, n_steps, n_rebuilds, hmax_all, hmax, dt_min, dt_max, limits = out
+    return state, RelaxInfo(
+        float(t),
+        int(n_steps),
+        int(n_rebuilds),
+        float(hmax_all),
+        float(hmax),
+        float(dt_min),
+        float(dt_max),
+        tuple(int(v) for v in limits),
+    )
+
+
+def relax_reference(
+    state: CellState,
+    params: CellParams,
+    box: Box,
+    t_span: float,
+    *,
+    max_steps: int | None = None,
+) -> tuple[CellState, RelaxInfo]:
+    """Plain numpy reference of :func:`relax` (brute-force pairs every sub-step, no Verlet list).
+
+    Same step rule and update; for testing on small colonies. Donates ``state`` like
+    :func:`relax`.
+    """
+    ms = np.iinfo(np.int64).max if max_steps is None else int(max_steps)
+    if state.n == 0 or t_span == 0 or ms <= 0:
+        return state, RelaxInfo(0.0, 0, 0, 0.0, 0.0, 0.0, 0.0)
+    _check_box(state, params, box)
+    d0, E = params.d0, params.E
+    cutoff = float(state.length.max()) + d0
+    state.x[:], state.y[:] = box.wrap(state.x, state.y)
+    t, n_steps, hmax_all, hmax = 0.0, 0, 0.0, 0.0
+    dts = []
+    while t < t_span and n_steps < ms:
+        x, y, th, ln = state.x, state.y, state.theta, state.length
+        i, j = brute_force_pairs(x, y, box, cutoff)
+        fx, fy, tau = contact_forces_reference(x, y, th, ln, i, j, box, d0, E)
+        lam = contact_stiffness_reference(x, y, th, ln, i, j, box, d0, E, params.zeta)
+        r = segment_closest_reference(
+            x[i], y[i], th[i], ln[i], x[j], y[j], th[j], ln[j], box.Lx, box.Ly
+        )[4]
+        h = d0 - r
+        n_steps += 1
+        remaining = t_span - t
+        if not np.any(h > 0):
+            hmax = 0.0
+            dts.append(remaining)
+            t = t_span
+            break
+        hmax = float(h.max())
+        hmax_all = max(hmax_all, hmax)
+        vx, vy, w = velocities(fx, fy, tau, ln, params)
+        dt = choose_dt(vx, vy, w, ln, lam, params, remaining)
+        dts.append(dt)
+        moving = (vx != 0) | (vy != 0) | (w != 0)
+        xn, yn = box.wrap(x + vx * dt, y + vy * dt)
+        state.x[:] = np.where(moving, xn, x)
+        state.y[:] = np.where(moving, yn, y)
+        state.theta[:] = th + w * dt
+        t = t_span if dt >= remaining else t + dt
+    return state, RelaxInfo(
+        float(t), n_steps, n_steps, hmax_all, hmax, float(min(dts)), float(max(dts))
+    )

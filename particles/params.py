@@ -1,0 +1,119 @@
+"""Physical and numerical parameters of the agent-based model.
+
+Units throughout the package: lengths in µm, times in hours (h), stresses in Pa.
+Because the model is two-dimensional and overdamped, only the ratio ``E / zeta`` (1/h) enters the
+dynamics: a rod of cylinder length ``l`` pressed by a Hertz force moves at
+``v = E d0^{1/2} h^{3/2} / (zeta l)`` (µm/h).
+"""
+
+from __future__ import annotations
+
+import math
+import numbers
+from dataclasses import dataclass
+
+import numpy as np
+
+__all__ = ["CellParams"]
+
+
+@dataclass(frozen=True)
+class CellParams:
+    """Parameters of the rod-shaped cells (DESIGN §2.3, paper Table I).
+
+    Parameters
+    ----------
+    d0 : float
+        Cell diameter (µm); the end caps have radius ``r0 = d0/2``.
+    l_max : float
+        Cylinder length (µm) at which a cell stops growing and becomes ready to divide. Must exceed
+        ``d0`` so that the daughter length ``l_d = (l_max - d0)/2`` is positive.
+    phi : float
+        Linear growth rate φ (µm/h) in ``dl/dt = φ (A/Ā) f(c)``.
+    k_div : float
+        Division rate (1/h) of a ready cell.
+    E : float
+        Hertz modulus (Pa) in ``F = E d0^{1/2} h^{3/2}``.
+    zeta : float
+        Friction per unit length (Pa·h) in ``dr/dt = F/(ζ l)``, ``ω = 12 τ/(ζ l³)``.
+    kick : float
+        Half-width (rad) of the uniform random orientation kick of each daughter, in ``[0, π]``.
+    max_move : float
+        Largest displacement of any cell centre, and of any cap tip by rotation, in one mechanics
+        sub-step, as a fraction of ``d0`` (dimensionless). Default 0.01: it bounds the position
+        error of a step to 1% of d0 (well below the d0/4 rasterisation of the observables), keeps a
+        freshly overlapping pair (h up to ~d0/2 after division) from jumping through its
+        equilibrium, and makes the skin of the Verlet list last at least ``skin/(2 max_move)``
+        sub-steps. For the explicit Euler scheme the relative error of a relaxing Hertz pair is
+        about ``max_move d0 / h`` (see ``motion``), so accurate transients need smaller values.
+    safety : float
+        Stiffness bound of the step: ``dt <= safety / Λ`` with Λ the rigorous upper bound of the
+        largest eigenvalue of the linearised mechanics (see ``motion.relax``). Explicit Euler is
+        stable for ``Λ dt < 2`` and non-oscillatory for ``Λ dt < 1``; the default 0.5 keeps jammed
+        colonies (many contacts, small velocities) from the Euler instability that the displacement
+        bound alone cannot see. Must be in ``(0, 2)``.
+    skin : float
+        Verlet skin (µm): a pair is kept in the contact list while its segment distance is below
+        ``d0 + skin``; the list is rebuilt when cells have moved enough to invalidate it.
+    """
+
+    d0: float = 1.0
+    l_max: float = 3.0
+    phi: float = 1.5
+    k_div: float = 0.1
+    E: float = 3e5
+    zeta: float = 200.0
+    kick: float = 0.1
+    max_move: float = 0.01
+    safety: float = 0.5
+    skin: float = 0.3
+
+    def __post_init__(self) -> None:
+        for name in self.__dataclass_fields__:
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, numbers.Real):
+                raise TypeError(f"CellParams.{name} must be a real number, got {v!r}")
+            if not math.isfinite(v):
+                raise ValueError(f"CellParams.{name} must be finite, got {v!r}")
+            object.__setattr__(self, name, float(v))
+        if self.d0 <= 0:
+            raise ValueError(f"d0 must be > 0, got {self.d0}")
+        if self.l_max <= self.d0:
+            raise ValueError(
+                f"l_max must exceed d0 (daughter length (l_max - d0)/2 > 0), got "
+                f"l_max={self.l_max}, d0={self.d0}"
+            )
+        for name in ("phi", "k_div", "E"):
+            if getattr(self, name) < 0:
+                raise ValueError(f"{name} must be >= 0, got {getattr(self, name)}")
+        if self.zeta <= 0:
+            raise ValueError(f"zeta must be > 0, got {self.zeta}")
+        if not 0 <= self.kick <= math.pi:
+            raise ValueError(f"kick must be in [0, pi], got {self.kick}")
+        if not 0 < self.max_move <= 0.5:
+            raise ValueError(f"max_move must be in (0, 0.5] (fraction of d0), got {self.max_move}")
+        if not 0 < self.safety < 2:
+            raise ValueError(f"safety must be in (0, 2), got {self.safety}")
+        if self.skin < 0:
+            raise ValueError(f"skin must be >= 0, got {self.skin}")
+
+    @property
+    def r0(self) -> float:
+        """Cap radius ``d0/2`` (µm)."""
+        return 0.5 * self.d0
+
+    @property
+    def l_d(self) -> float:
+        """Daughter cylinder length ``(l_max - d0)/2`` (µm)."""
+        return 0.5 * (self.l_max - self.d0)
+
+    @property
+    def area_mean(self) -> float:
+        """Mean cell area ``Ā = π r0² + (3/2) r0 l_max`` (µm²)."""
+        r0 = self.r0
+        return math.pi * r0 * r0 + 1.5 * r0 * self.l_max
+
+    def area(self, length: float | np.ndarray) -> float | np.ndarray:
+        """Cell area ``A = π r0² + 2 r0 l`` (µm²) for cylinder length(s) ``l``."""
+        r0 = self.r0
+        return math.pi * r0 * r0 + 2.0 * r0 * length

@@ -1,0 +1,275 @@
+r"""The agent-based colony: rod-shaped cells (package `particles`) on a FiPy nutrient field.
+
+Cells grow :math:`dl/dt = \phi (A/\bar A) f(c)`, :math:`f(c) = c/(1+c)`, divide at rate
+:math:`k_{div}` once at :math:`l_{max}`, push each other with Hertz contacts (overdamped), and
+consume the nutrient, which diffuses on a periodic FiPy grid over the box:
+
+.. math:: \partial_t c = D\nabla^2 c - k_c \sum_i A_i f(c(\bm r_i))\,\delta(\bm r - \bm r_i).
+
+One coupling step of length :math:`\Delta t` (scene ``dt``), in this order; each part exists only
+if its effect is in the scene:
+
+1. **read c** at every cell centre by bilinear interpolation of the grid field
+   (`particles.interpolate`);
+2. **growth** (``growth``): the exact integral of the growth law over :math:`\Delta t` at that c,
+   clamped at :math:`l_{max}`; then **division** of every ready cell with probability
+   :math:`1 - e^{-k_{div}\Delta t}` (`particles.grow`, `particles.divide`);
+3. **mechanics** (``mechanics``): the overdamped Hertz dynamics over :math:`\Delta t` in adaptive
+   explicit sub-steps (`particles.relax`); the nutrient is not sub-cycled: it is solved once per
+   coupling step, while the mechanics takes as many sub-steps as its stability and ``max_move``
+   bound require;
+4. **nutrient** (``consumption`` and/or ``nutrient_diffusion``): each cell's uptake is linearised,
+   :math:`k_c A_i f(c) \approx k_c A_i c/(1 + c_i)` with :math:`c_i` read at its new position, and
+   deposited onto the grid with the same bilinear weights (`particles.deposit`), giving a sink rate
+   :math:`a(\bm x)` per unit area; then one implicit FiPy step
+   :math:`(c - c^{old})/\Delta t = D\nabla^2 c - a c` (c ≥ 0 for any step). The total is restored
+   after the solve, so the nutrient lost equals :math:`\Delta t\sum V a c` to round-off and never
+   increases.
+
+Random numbers (inoculum, division decisions and kicks) come from streams of the scene seed.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from collections.abc import Mapping
+from typing import Any
+
+import numpy as np
+
+import particles
+from particles import raster
+
+from . import fvm
+from .scene import Scene
+
+#: stream indices of `Scene.rng_streams` (fixed, so a seed means the same run)
+STREAM_DIVISION, STREAM_INOCULUM = 1, 2
+
+
+class AgentSpec:
+    """Which agent effects a scene has, and their parameters (``None`` when absent)."""
+
+    def __init__(self) -> None:
+        self.mechanics: dict | None = None
+        self.growth: dict | None = None
+        self.consumption: dict | None = None
+        self.nutrient_diffusion: dict | None = None
+
+
+def cell_params(scene: Scene, spec: AgentSpec) -> particles.CellParams:
+    """`particles.CellParams` from the scene (defaults where an effect is absent)."""
+    g = spec.growth or {}
+    m = spec.mechanics or {}
+    d0 = scene.initial.d0
+    return particles.CellParams(
+        d0=d0,
+        l_max=g.get("l_max", max(3.0, 2.0 * scene.initial.length + d0 + 1e-9)),
+        phi=g.get("phi", 0.0),
+        k_div=g.get("k_div", 0.0),
+        kick=g.get("kick", 0.0),
+        E=m.get("E", 3e5),
+        zeta=m.get("zeta", 200.0),
+        max_move=m.get("max_move", 0.01),
+    )
+
+
+def inoculum(scene: Scene, rng: np.random.Generator) -> particles.CellState:
+    """The initial cells: the paper's line inoculum, or the scene's explicit list."""
+    ini = scene.initial
+    if ini.inoculum == "cells":
+        rows = np.array(ini.cells, dtype=float).reshape(-1, 4)
+        return particles.CellState.from_arrays(rows[:, 0], rows[:, 1], rows[:, 2], rows[:, 3])
+    n = ini.n_cells
+    Lx, Ly = scene.domain.Lx, scene.domain.Ly
+    x = rng.uniform(0.0, Lx, n)
+    y = ini.y0 + rng.uniform(-0.5 * ini.strip, 0.5 * ini.strip, n)
+    theta = rng.uniform(0.0, np.pi, n)
+    y = np.mod(y, Ly)
+    return particles.CellState.from_arrays(x, y, theta, np.full(n, ini.length))
+
+
+class AgentModel:
+    """An agent-based colony built from a scene (use `pdebact.build`).
+
+    Attributes
+    ----------
+    cells : particles.CellState
+        The cells (µm, rad).
+    c : ndarray
+        Nutrient on the grid, flat in FiPy order (a copy).
+    params : particles.CellParams
+    grid : fvm.Grid
+        The periodic nutrient grid over the box.
+    t, steps : float, int
+        Time (h) and coupling steps taken.
+
+    The per-step order is in the module docstring.
+    """
+
+    def __init__(self, scene: Scene, spec: AgentSpec) -> None:
+        self.scene = scene
+        self.spec = spec
+        d = scene.domain
+        self.box = particles.Box(d.Lx, d.Ly)
+        self.grid = fvm.rectangle(d.Lx, d.Ly, d.nx, d.ny, periodic_x=True, periodic_y=True)
+        self.params = cell_params(scene, spec)
+        streams = scene.rng_streams(3)
+        self._rng = np.random.default_rng(streams[STREAM_DIVISION])
+        self.cells = inoculum(scene, np.random.default_rng(streams[STREAM_INOCULUM]))
+        self._c = fvm.cell_field(self.grid, "c", float(scene.initial.C0))
+        self._sink = fvm.cell_field(self.grid, "uptake_rate", 0.0)
+        self.t = 0.0
+        self.steps = 0
+        self.mechanics_substeps = 0
+        self.max_overlap = 0.0
+        self.linear_method = "cg" if scene.solver.method == "auto" else scene.solver.method
+        self.nutrient = None
+        if spec.consumption is not None or spec.nutrient_diffusion is not None:
+            self.nutrient = fvm.ImplicitEquation(
+                self._c,
+                diffusion=spec.nutrient_diffusion["D"] if spec.nutrient_diffusion else None,
+                sink=self._sink if spec.consumption is not None else None,
+                solver=fvm.SolverConfig(
+                    scene.solver.tolerance, scene.solver.max_iterations, self.linear_method
+                ),
+            )
+        self.consumed = 0.0  # total nutrient taken up so far (amount = concentration × area)
+
+    # ------------------------------------------------------------------ state
+
+    @property
+    def c(self) -> np.ndarray:
+        return fvm.values(self._c)
+
+    @property
+    def rng(self) -> np.random.Generator:
+        return self._rng
+
+    def c_at_cells(self) -> np.ndarray:
+        """Nutrient at every cell centre (bilinear, periodic)."""
+        g, st = self.grid, self.cells
+        if st.n == 0:
+            return np.zeros(0)
+        return particles.interpolate(self.c, st.x, st.y, g.nx, g.ny, g.Lx, g.Ly)
+
+    def growth_rates(self) -> np.ndarray:
+        """dl/dt of every cell (µm/h); 0 for ready cells and without the growth effect."""
+        st = self.cells
+        if self.spec.growth is None or st.n == 0:
+            return np.zeros(st.n)
+        rate = particles.growth_rate(st.length, self.c_at_cells(), self.params)
+        return np.where(st.ready, 0.0, rate)
+
+    def areas(self) -> np.ndarray:
+        """Cell areas A = π r0² + 2 r0 l (µm²)."""
+        return self.params.area(self.cells.length)
+
+    def solver_stats(self) -> dict[str, Any]:
+        stats = {"mechanics": {"substeps": self.mechanics_substeps}}
+        if self.nutrient is not None:
+            stats["c"] = {"solves": self.nutrient.solves, "iterations": self.nutrient.iterations}
+        return stats
+
+    def checkpoint_arrays(self) -> dict[str, np.ndarray]:
+        """The full state as plain arrays (no pickle)."""
+        st = self.cells
+        return {
+            "x": st.x.copy(),
+            "y": st.y.copy(),
+            "theta": st.theta.copy(),
+            "length": st.length.copy(),
+            "ready": st.ready.copy(),
+            "id": st.id.copy(),
+            "next_id": np.int64(st.next_id),
+            "c": self.c,
+            "t": np.float64(self.t),
+            "steps": np.int64(self.steps),
+            "consumed": np.float64(self.consumed),
+            "substeps": np.int64(self.mechanics_substeps),
+            "rng_state": np.str_(json.dumps(self._rng.bit_generator.state)),
+        }
+
+    def restore(self, arrays: Mapping[str, np.ndarray]) -> None:
+        """Set the state from `checkpoint_arrays` output (same scene)."""
+        c = np.asarray(arrays["c"], float)
+        if c.shape != (self.grid.n_cells,):
+            raise ValueError(f"nutrient has shape {c.shape}, the grid has {self.grid.n_cells}")
+        self.cells = particles.CellState.from_arrays(
+            arrays["x"], arrays["y"], arrays["theta"], arrays["length"],
+            ready=arrays["ready"], ids=arrays["id"], next_id=int(arrays["next_id"]),
+        )  # fmt: skip
+        fvm.set_values(self._c, c)
+        self.t = float(arrays["t"])
+        self.steps = int(arrays["steps"])
+        self.consumed = float(arrays["consumed"])
+        self.mechanics_substeps = int(arrays["substeps"])
+        self._rng.bit_generator.state = json.loads(str(arrays["rng_state"]))
+
+    # ------------------------------------------------------------------ stepping
+
+    def step(self, dt: float) -> None:
+        """One coupling step of length ``dt`` hours (order in the module docstring)."""
+        spec, g = self.spec, self.grid
+        if spec.growth is not None and self.cells.n:
+            particles.grow(self.cells, self.c_at_cells(), self.params, dt)
+            self.cells, _ = particles.divide(self.cells, self.params, self.box, dt, self._rng)
+        if spec.mechanics is not None and self.cells.n:
+            self.cells, info = particles.relax(self.cells, self.params, self.box, dt)
+            self.mechanics_substeps += info.n_steps
+            self.max_overlap = info.final_overlap
+        if self.nutrient is not None:
+            c_old = self.c
+            old_total = c_old.sum()
+            weights = None
+            if spec.consumption is not None and self.cells.n:
+                st = self.cells
+                c_i = particles.interpolate(c_old, st.x, st.y, g.nx, g.ny, g.Lx, g.Ly)
+                w = spec.consumption["k_c"] * self.areas() / (1.0 + np.maximum(c_i, 0.0))
+                rate = particles.deposit(st.x, st.y, w, g.nx, g.ny, g.Lx, g.Ly)
+                fvm.set_values(self._sink, rate)
+                weights = dt * rate
+            elif spec.consumption is not None:
+                fvm.set_values(self._sink, 0.0)
+            c_new = self.nutrient.solve(dt)
+            fvm.restore_total(c_new, old_total, weights)
+            fvm.set_values(self._c, c_new)
+            if weights is not None:
+                self.consumed += float((weights * c_new).sum() * g.cell_volume)
+        self.t += dt
+        self.steps += 1
+
+    def advance(self, t_target: float, dt: float | None = None, on_step=None) -> None:
+        """Step to ``t_target`` exactly, in equal steps no longer than ``dt``."""
+        dt = self.scene.dt if dt is None else dt
+        span = t_target - self.t
+        if span <= 0:
+            return
+        n = max(1, int(math.ceil(span / dt - 1e-9)))
+        for _ in range(n):
+            self.step(span / n)
+            if on_step is not None:
+                on_step(span / n)
+        self.t = float(t_target)
+
+    # ------------------------------------------------------------------ measurements
+
+    def covered_area(self) -> float:
+        """Area (µm²) of the union of the cells, rasterised at d0/4."""
+        st = self.cells
+        d0 = self.params.d0
+        return raster.covered_area(
+            st.x, st.y, st.theta, st.length, d0, *self._box_lengths(), d0 / 4
+        )
+
+    def _box_lengths(self) -> tuple[float, float]:
+        return self.box.Lx, self.box.Ly
+
+
+def build_agents(scene: Scene, effects: list) -> AgentModel:
+    """Assemble an agent model from the scene's effect objects."""
+    spec = AgentSpec()
+    for effect in effects:
+        effect.contribute(spec)
+    return AgentModel(scene, spec)

@@ -1,0 +1,196 @@
+"""The agent-based colony as assembled from scenes: each effect alone, the coupling, the run."""
+
+import math
+import signal
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+import pdebact
+from pdebact.agent_observables import bin_front_heights
+
+
+def agent_scene(
+    effects, cells=None, C0=10.0, L=(30.0, 30.0), n=(30, 30), t_end=1.0, dt=0.01, **overrides
+):
+    initial = {"C0": C0}
+    if cells is not None:
+        initial.update(inoculum="cells", cells=cells)
+    else:
+        initial.update(n_cells=20)
+    data = {
+        "scene": {"kind": "agents", "t_end": t_end, "dt": dt, "seed": 4},
+        "domain": {"Lx": L[0], "Ly": L[1], "nx": n[0], "ny": n[1]},
+        "initial": initial,
+        "effects": effects,
+        "output": {"every": t_end / 2, "png": False},
+    }
+    return pdebact.scene_from_dict(data, overrides=overrides or None)
+
+
+def test_growth_without_consumption_grows_at_the_given_c():
+    C0, phi, l0 = 4.0, 1.5, 1.0
+    sc = agent_scene({"growth": {"phi": phi, "k_div": 0.1}}, cells=[[15.0, 15.0, 0.3, l0]], C0=C0)
+    m = pdebact.build(sc)
+    assert m.nutrient is None
+    m.advance(0.5)
+    # exact integral of dl/dt = φ (π r0² + 2 r0 l)/Ā f(C0): A grows exponentially
+    p = m.params
+    rate = phi * 2 * p.r0 / p.area_mean * C0 / (1 + C0)
+    a0 = math.pi * p.r0**2 / (2 * p.r0)
+    expected = (l0 + a0) * math.exp(rate * 0.5) - a0
+    np.testing.assert_allclose(m.cells.length, [expected], rtol=1e-10)
+    np.testing.assert_array_equal(m.c, C0)
+
+
+def test_mechanics_alone_relaxes_an_overlap_and_keeps_cells():
+    cells = [[15.0, 15.0, 0.0, 2.0], [15.0, 15.4, 0.0, 2.0]]  # parallel, overlap 0.6 µm
+    m = pdebact.build(agent_scene({"mechanics": {}}, cells=cells))
+    m.advance(0.5)
+    assert m.cells.n == 2
+    assert abs(m.cells.y[1] - m.cells.y[0]) > 0.95  # pushed nearly to contact distance d0
+    np.testing.assert_allclose(m.cells.length, 2.0)
+    np.testing.assert_allclose(m.cells.x, 15.0, atol=1e-9)
+
+
+def test_no_nutrient_means_no_growth():
+    sc = agent_scene(
+        {"growth": {}, "consumption": {}, "nutrient_diffusion": {}, "mechanics": {}}, C0=0.0
+    )
+    m = pdebact.build(sc)
+    l0 = m.cells.length.copy()
+    m.advance(0.5)
+    np.testing.assert_array_equal(m.cells.length, l0)
+    assert m.c.sum() == 0.0
+
+
+def test_nutrient_yield_invariant():
+    """While no cell waits at l_max, grown area = Y × nutrient consumed, Y = d0 φ/(k_c Ā)."""
+    rng = np.random.default_rng(0)
+    cells = [
+        [x, y, t, 1.0]
+        for x, y, t in zip(
+            rng.uniform(5, 25, 30), rng.uniform(12, 18, 30), rng.uniform(0, np.pi, 30), strict=True
+        )
+    ]
+    effects = {"growth": {}, "consumption": {}, "nutrient_diffusion": {"D": 50.0}}
+    m = pdebact.build(agent_scene(effects, cells=cells, C0=2.0, dt=0.005))
+    total0 = m.c.sum() * m.grid.cell_volume
+    l0 = m.cells.length.sum()
+    m.advance(1.5)
+    assert not m.cells.ready.any() and m.cells.n == 30
+    grown = m.params.d0 * (m.cells.length.sum() - l0)
+    consumed = total0 - m.c.sum() * m.grid.cell_volume
+    assert consumed == pytest.approx(m.consumed, rel=1e-10)  # nutrient lost = uptake, exactly
+    Y = m.params.d0 * m.params.phi / (6.0 * m.params.area_mean)
+    assert Y == pytest.approx(0.0824, abs=1e-4)
+    assert grown / consumed == pytest.approx(Y, rel=0.02)
+
+
+def test_line_inoculum_and_same_seed_same_colony():
+    effects = {
+        "growth": {"k_div": 2.0},
+        "mechanics": {},
+        "consumption": {},
+        "nutrient_diffusion": {},
+    }
+    a = pdebact.run(agent_scene(effects, t_end=3.0))
+    b = pdebact.run(agent_scene(effects, t_end=3.0))
+    c = pdebact.run(agent_scene(effects, t_end=3.0, **{"scene.seed": 9}))
+    assert a.model.cells.equals(b.model.cells)
+    assert not a.model.cells.equals(c.model.cells)
+    st = a.model.cells
+    assert st.n > 20  # some divided
+    assert np.unique(st.id).size == st.n
+    assert np.all((st.x >= 0) & (st.x < 30) & (st.y >= 0) & (st.y < 30))
+    o = a.observables
+    assert o["n_cells"][0] == 20 and np.all(np.diff(o["nutrient_total"]) <= 0)
+
+
+def test_colony_across_the_periodic_boundary():
+    cells = [[29.8, 10.0, 0.0, 2.0], [0.9, 10.0, 0.0, 2.0]]  # overlapping across x = 0
+    m = pdebact.build(agent_scene({"mechanics": {}}, cells=cells))
+    m.advance(0.3)
+    dx = (m.cells.x[1] - m.cells.x[0]) % 30.0
+    assert dx > 2.0 + 0.95  # pushed apart through the boundary
+    assert m.cells.n == 2
+
+
+def test_bin_front_heights():
+    h = bin_front_heights(np.array([0.5, 0.7, 3.2]), np.array([1.0, 2.0, 5.0]), 4.0, 1.0)
+    np.testing.assert_array_equal(np.isnan(h), [False, True, True, False])
+    assert h[0] == 2.0 and h[3] == 5.0
+
+
+@pytest.mark.parametrize(
+    "override, key",
+    [
+        ({"initial.cells": [[40.0, 1.0, 0.0, 1.0]]}, "initial.cells[0]"),
+        ({"initial.cells": [[1.0, 1.0, 0.0]]}, "initial.cells[0]"),
+        ({"effects.growth.l_max": 0.5}, "effects.growth.l_max"),
+        ({"domain.boundary": "neumann"}, "domain.boundary"),
+        ({"effects.mechanics.E": -1.0}, "effects.mechanics.E"),
+        ({"effects.mechanic": {}}, "effects.mechanic"),
+    ],
+)
+def test_agent_refusals(override, key):
+    with pytest.raises(pdebact.SceneError) as info:
+        agent_scene({"growth": {}, "mechanics": {}}, cells=[[1.0, 1.0, 0.0, 1.0]], **override)
+    assert info.value.key == key
+
+
+def test_builtin_agent_scenes_load():
+    for name in ("agents-line", "agents-paper"):
+        sc = pdebact.load_scene(name)
+        assert sc.kind == "agents"
+        assert set(sc.effects) == {"mechanics", "growth", "consumption", "nutrient_diffusion"}
+    assert pdebact.load_scene("agents-paper").domain.Lx == 200.0
+
+
+@pytest.mark.slow
+def test_agent_run_writes_outputs_and_resumes_bit_for_bit(tmp_path):
+    effects = {
+        "growth": {"k_div": 1.0},
+        "mechanics": {},
+        "consumption": {},
+        "nutrient_diffusion": {},
+    }
+    sc = agent_scene(
+        effects,
+        t_end=3.0,
+        **{"output.every": 0.25, "output.checkpoint_every": 0.25, "output.png": True},
+    )
+    path = tmp_path / "a.toml"
+    path.write_text(sc.to_toml())
+    ref = pdebact.run(pdebact.load_scene(path), out=tmp_path / "ref")
+    for f in ("observables.csv", "final_cells.csv", "final.png", "observables.png", "run.json"):
+        assert (tmp_path / "ref" / f).is_file()
+    fc = np.genfromtxt(tmp_path / "ref" / "final_cells.csv", delimiter=",", names=True)
+    assert fc.dtype.names == ("x", "y", "theta", "length") and fc.size == ref.model.cells.n
+
+    out = tmp_path / "int"
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "pdebact", "run", str(path), "--out", str(out), "--no-progress"],
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    import time
+
+    t0 = time.time()
+    while time.time() - t0 < 120:
+        csv = out / "observables.csv"
+        if csv.exists() and len(csv.read_text().splitlines()) >= 4:
+            break
+        time.sleep(0.05)
+    proc.send_signal(signal.SIGINT)
+    _, err = proc.communicate(timeout=120)
+    assert proc.returncode == 130, err
+    pdebact.resume(out)
+    assert (out / "observables.csv").read_bytes() == (
+        tmp_path / "ref" / "observables.csv"
+    ).read_bytes()
+    assert (out / "final_cells.csv").read_bytes() == (
+        tmp_path / "ref" / "final_cells.csv"
+    ).read_bytes()
