@@ -11,7 +11,7 @@ import time
 from collections.abc import Sequence
 from pathlib import Path
 
-from .errors import SceneError
+from .errors import DivergenceError, SceneError
 from .runner import RunInterrupted
 
 
@@ -43,6 +43,13 @@ def _parser() -> argparse.ArgumentParser:
     u.add_argument("out", help="the output folder of the run")
     u.add_argument("--no-progress", action="store_true", help="no progress bar")
     u.add_argument("--debug", action="store_true", help=argparse.SUPPRESS)
+
+    d = sub.add_parser("render", help="draw every frame of a run again (PNG, GIF or MP4)")
+    d.add_argument("out", help="the output folder of the run")
+    d.add_argument("--format", choices=("png", "gif", "mp4"), default="png")
+    d.add_argument("--every", type=int, default=1, help="draw one frame in EVERY")
+    d.add_argument("--to", help="folder for the frames (default OUT/render)")
+    d.add_argument("--debug", action="store_true", help=argparse.SUPPRESS)
 
     s = sub.add_parser("scenes", help="list the built-in scenes")
     s.add_argument("--debug", action="store_true", help=argparse.SUPPRESS)
@@ -98,12 +105,23 @@ def main(argv: Sequence[str] | None = None) -> int:
             return _cmd_scenes()
         if args.command == "resume":
             return _cmd_resume(args)
+        if args.command == "render":
+            from .render import render
+
+            files = render(args.out, fmt=args.format, every=args.every, out=args.to)
+            print(f"wrote {len(files)} files to {files[-1].parent}/" if files else "no frames")
+            return 0
         return _cmd_run(args)
     except SceneError as exc:
         if args.debug:
             raise
         print(f"pdebact: error: {exc}", file=sys.stderr)
         return 2
+    except DivergenceError as exc:
+        if args.debug:
+            raise
+        print(f"pdebact: diverged: {exc} (the last good checkpoint is kept)", file=sys.stderr)
+        return 3
     except RunInterrupted as exc:
         print(f"pdebact: {exc}", file=sys.stderr)
         return 130

@@ -156,6 +156,7 @@ class ImplicitEquation:
         self.config = solver or SolverConfig()
         self.iterations = 0  # total linear-solver iterations so far
         self.solves = 0
+        self.fallbacks = 0  # steps solved by LU after CG broke down
         self._solver = None
         self._equation = None
         if diffusion is not None:
@@ -185,8 +186,19 @@ class ImplicitEquation:
             return new
         if self.source is None and not np.any(self.var.value):
             return values(self.var)  # a zero field stays zero (FiPy's criterion would divide 0/0)
-        self._equation.solve(var=self.var, dt=dt, solver=self._solver)
+        old = values(self.var)
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")  # convergence is judged below, on the result
+            self._equation.solve(var=self.var, dt=dt, solver=self._solver)
         conv = getattr(self._solver, "convergence", None)
         self.iterations += int(getattr(conv, "iterations", 0) or 0)
         self.solves += 1
-        return values(self.var)
+        new = values(self.var)
+        if not np.isfinite(new).all() and self.config.method != "lu":
+            # CG breaks down (0/0) when its start is already the solution, e.g. a diffusion
+            # coefficient that vanishes everywhere: solve that step directly instead.
+            set_values(self.var, old)
+            self._equation.solve(var=self.var, dt=dt, solver=LinearLUSolver())
+            self.fallbacks += 1
+            new = values(self.var)
+        return new

@@ -32,6 +32,7 @@ import numpy as np
 
 from .builder import build
 from .errors import SceneError
+from .guard import Guard
 from .observables import ContinuumSampler, bacteria_fraction
 from .pictures import save_colony_png, save_fraction_png, save_observables_plot
 from .scene import Scene, load_scene, scene_from_dict
@@ -165,9 +166,22 @@ def _sampler_for(scene: Scene):
     return ContinuumSampler()
 
 
+def snapshot_png(path: Path, scene: Scene, model) -> None:
+    """Picture of the current state: ρ_B/ρ (continuum) or the colony over the nutrient (agents)."""
+    g = model.grid
+    if scene.kind == "agents":
+        st = model.cells
+        save_colony_png(
+            path, st.x, st.y, st.theta, st.length, model.params.d0, model.growth_rates(),
+            model.c.reshape(g.ny, g.nx), g.Lx, g.Ly, model.t, title=scene.name,
+        )  # fmt: skip
+    else:
+        u = bacteria_fraction(model.rho_b, model.c).reshape(g.ny, g.nx)
+        save_fraction_png(path, u, g.Lx, g.Ly, model.t, title=scene.name)
+
+
 def _final_outputs(out_dir: Path, scene: Scene, model, observables) -> None:
     """What a run writes at its end: pictures, and for agents the final cells."""
-    g = model.grid
     if scene.kind == "agents":
         st = model.cells
         lines = ["x,y,theta,length"] + [
@@ -178,11 +192,7 @@ def _final_outputs(out_dir: Path, scene: Scene, model, observables) -> None:
         ]
         atomic_write_text(out_dir / "final_cells.csv", "\n".join(lines) + "\n")
         if scene.output.png:
-            save_colony_png(
-                out_dir / "final.png", st.x, st.y, st.theta, st.length, model.params.d0,
-                model.growth_rates(), model.c.reshape(g.ny, g.nx), g.Lx, g.Ly, model.t,
-                title=scene.name,
-            )  # fmt: skip
+            snapshot_png(out_dir / "final.png", scene, model)
             save_observables_plot(
                 out_dir / "observables.png", observables, title=scene.name,
                 columns=("n_cells", "covered_area", "front_position", "roughness",
@@ -190,8 +200,7 @@ def _final_outputs(out_dir: Path, scene: Scene, model, observables) -> None:
             )  # fmt: skip
         return
     if scene.output.png:
-        u = bacteria_fraction(model.rho_b, model.c).reshape(g.ny, g.nx)
-        save_fraction_png(out_dir / "final.png", u, g.Lx, g.Ly, model.t, title=scene.name)
+        snapshot_png(out_dir / "final.png", scene, model)
         save_observables_plot(out_dir / "observables.png", observables, title=scene.name)
 
 
@@ -223,9 +232,11 @@ class _Run:
         self.log = MemoryLog(self.sampler.columns)
         self.csv: CsvWriter | None = None
         self.vtk: list = []  # VTK series writers (output.vtk)
+        self.guard = Guard()
         self.k = 1  # index of the output time being stepped to
         self.i = 0  # steps done inside the current interval
         self.last_checkpoint_t = 0.0
+        self.last_snapshot_t = -1.0
 
     # -------------------------------------------------------------- output
 
@@ -258,14 +269,29 @@ class _Run:
                  "ready": st.ready.astype(np.uint8)},
             )  # fmt: skip
 
+    def write_snapshot(self) -> None:
+        """A PNG of the state every ``output.png_every`` (at the output times, from t = 0)."""
+        out = self.out_dir
+        if out is None or not self.scene.output.png:
+            return
+        t, every = self.model.t, self.scene.output.png_every
+        k = int(np.floor(t / every + 1e-9))
+        if t > 0 and k <= int(np.floor(self.last_snapshot_t / every + 1e-9)):
+            return
+        (out / "snapshots").mkdir(exist_ok=True)
+        snapshot_png(out / "snapshots" / f"{self.scene.name}_{k:05d}.png", self.scene, self.model)
+        self.last_snapshot_t = t
+
     def sample(self) -> None:
         t1 = time.perf_counter()
+        self.guard(self.model, self.scene.kind)  # before anything of this state is written
         row = self.sampler(self.model)
         t2 = time.perf_counter()
         self.log.write(row)
         if self.csv is not None:
             self.csv.write(row)
         self.write_vtk()
+        self.write_snapshot()
         self.timings["sample"] += t2 - t1
         self.timings["write"] += time.perf_counter() - t2
 
@@ -301,7 +327,11 @@ class _Run:
                     h = (t_out - t_prev) / n
                     t1 = time.perf_counter()
                     while self.i < n:
-                        model.step(h)
+                        try:
+                            model.step(h)
+                        except (ValueError, FloatingPointError, ZeroDivisionError):
+                            self.guard(model, self.scene.kind)  # names what broke, if it can
+                            raise
                         self.i += 1
                         bar.update(h)
                         if flag["stop"] and self.i < n:
@@ -448,6 +478,7 @@ def resume(out: str | os.PathLike, progress: bool | None = None) -> RunResult:
         raise SceneError(str(out_dir / CHECKPOINT), f"does not fit the scene: {exc}") from None
     r.sampler.set_state(arrays["sampler"])
     r.k, r.i, r.last_checkpoint_t = k, i, r.model.t
+    r.last_snapshot_t = r.model.t
     # keep the observables written up to the checkpoint, drop any later rows
     csv_path = out_dir / "observables.csv"
     try:

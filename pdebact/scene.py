@@ -41,6 +41,9 @@ OUTPUT_SCHEMA = {
         "float", default=None, bound="positive", doc="checkpoint interval (default t_end/10)"
     ),
     "png": Param("bool", default=True, doc="write PNG pictures and plots"),
+    "png_every": Param(
+        "float", default=None, bound="positive", doc="PNG snapshot interval (default t_end/10)"
+    ),
     "vtk": Param("bool", default=False, doc="write a VTK time series for ParaView"),
 }
 
@@ -386,6 +389,8 @@ def scene_from_dict(
         )
     if output["checkpoint_every"] is None:
         output["checkpoint_every"] = t_end / 10.0
+    if output["png_every"] is None:
+        output["png_every"] = t_end / 10.0
     dt = head["dt"]
     if dt == "auto":
         dt = auto_dt(kind, effects, initial, output["every"])
