@@ -388,7 +388,7 @@ def run_member(folder: str, scene_toml: str, name: str = "scene") -> dict[str, A
             and (path / "scene.toml").is_file()
             and not (path / "run.json").exists()
         )
-        if partial and (path / "scene.toml").read_text(encoding="utf-8") == scene.to_toml():
+        if partial and _same_scene((path / "scene.toml").read_text(encoding="utf-8"), scene):
             try:
                 result = resume(path, progress=False)
                 info["resumed"] = True
@@ -408,6 +408,14 @@ def run_member(folder: str, scene_toml: str, name: str = "scene") -> dict[str, A
 
 
 # --------------------------------------------------------------------------- bookkeeping
+
+
+def _same_scene(text: str, scene: Scene) -> bool:
+    """Whether TOML text (an earlier call's scene) resolves to ``scene`` with today's defaults."""
+    try:
+        return scene_from_dict(tomllib.loads(text), check_memory=False).to_toml() == scene.to_toml()
+    except (SceneError, tomllib.TOMLDecodeError, TypeError, ValueError):
+        return False
 
 
 def _is_finished(path: Path) -> bool:
@@ -472,8 +480,12 @@ def _write_members_csv(out: Path, vary: dict, members: list[Member]) -> None:
     _write_csv(out / MEMBERS_CSV, ["folder", "point", "e", "seed", *keys], rows)
 
 
-def _check_folder(out: Path, scene: Scene, vary: dict, members: list[Member]) -> None:
-    """Refuse a sweep folder that holds another sweep, or member folders of other scenes."""
+def _check_folder(out: Path, scene: Scene, vary: dict, members: list[Member]) -> dict:
+    """Refuse a sweep folder that holds another sweep, or member folders of other scenes.
+
+    Returns the members recorded by an earlier call (``{}`` for a new sweep).
+    """
+    old: dict = {}
     if out.exists() and not out.is_dir():
         raise SceneError(str(out), "the sweep path exists and is not a folder")
     state_file = out / SWEEP_JSON
@@ -482,8 +494,11 @@ def _check_folder(out: Path, scene: Scene, vary: dict, members: list[Member]) ->
             old = json.loads(state_file.read_text(encoding="utf-8"))
         except (OSError, ValueError) as exc:
             raise SceneError(str(state_file), f"cannot be read: {exc}") from None
+        if not isinstance(old, dict):
+            raise SceneError(str(state_file), "is not a sweep record")
         same_vary = json.loads(json.dumps(vary, default=str)) == old.get("vary")
-        if old.get("base_scene") != scene.to_toml() or not same_vary:
+        base = old.get("base_scene")
+        if not same_vary or not isinstance(base, str) or not _same_scene(base, scene):
             raise SceneError(
                 str(out),
                 "holds a different sweep (other base scene or vary); choose another out folder",
@@ -497,10 +512,12 @@ def _check_folder(out: Path, scene: Scene, vary: dict, members: list[Member]) ->
             )
     for m in members:
         toml_file = out / m.name / "scene.toml"
-        if toml_file.is_file() and toml_file.read_text(encoding="utf-8") != m.scene.to_toml():
+        if toml_file.is_file() and not _same_scene(toml_file.read_text(encoding="utf-8"), m.scene):
             raise SceneError(
                 str(out / m.name), "holds a run of another scene than this sweep's member"
             )
+    recorded = old.get("members", {})
+    return recorded if isinstance(recorded, dict) else {}
 
 
 @contextlib.contextmanager
@@ -552,7 +569,7 @@ def _run_dask(client, todo: list[Member], done: Callable[[Member, dict], None]) 
         )
         futures[fut] = m
     try:
-        for fut in as_completed(list(futures)):
+        for fut in as_completed(list(futures), loop=client.loop):
             m = futures[fut]
             try:
                 info = fut.result()
@@ -669,7 +686,7 @@ def sweep(
     vary = _normalise_vary(vary)
     seeds = member_seeds(scene.seed, ensemble)
     out_dir = Path(out if out is not None else Path("sweeps") / scene.name).resolve()
-    _check_folder(out_dir, scene, vary, members)
+    recorded = _check_folder(out_dir, scene, vary, members)
 
     out_dir.mkdir(parents=True, exist_ok=True)
     with _locked(out_dir):
@@ -677,6 +694,8 @@ def sweep(
             m.path = out_dir / m.name
             if _is_finished(m.path):
                 m.status = "finished"
+                old = recorded.get(m.name, {})
+                m.info = {k: old[k] for k in ("resumed", "wall_time", "host") if k in old}
         _write_members_csv(out_dir, vary, members)
         state = _state(scene, vary, ensemble, seeds, members)
         _write_state(out_dir, state)
