@@ -32,7 +32,6 @@ Random numbers (inoculum, division decisions and kicks) come from streams of the
 from __future__ import annotations
 
 import json
-import math
 from collections.abc import Mapping
 from typing import Any
 
@@ -41,7 +40,7 @@ import numpy as np
 import particles
 from particles import raster
 
-from . import fvm
+from . import fvm, stepping
 from .scene import Scene
 
 #: stream indices of `Scene.rng_streams` (fixed, so a seed means the same run)
@@ -241,17 +240,8 @@ class AgentModel:
         self.steps += 1
 
     def advance(self, t_target: float, dt: float | None = None, on_step=None) -> None:
-        """Step to ``t_target`` exactly, in equal steps no longer than ``dt``."""
-        dt = self.scene.dt if dt is None else dt
-        span = t_target - self.t
-        if span <= 0:
-            return
-        n = max(1, int(math.ceil(span / dt - 1e-9)))
-        for _ in range(n):
-            self.step(span / n)
-            if on_step is not None:
-                on_step(span / n)
-        self.t = float(t_target)
+        """Step to ``t_target`` exactly, in equal steps no longer than ``dt`` (scene dt)."""
+        stepping.advance(self, t_target, self.scene.dt if dt is None else dt, on_step)
 
     # ------------------------------------------------------------------ measurements
 

@@ -31,7 +31,7 @@ from typing import Any
 
 import numpy as np
 
-from . import fvm
+from . import fvm, stepping
 from .noise import demographic_step, noise_sigma
 from .scene import Scene
 from .terms import Consumption, ContinuumSpec, Diffusion, Transfer
@@ -218,18 +218,8 @@ class ContinuumModel:
         self.steps += 1
 
     def advance(self, t_target: float, dt: float | None = None, on_step=None) -> None:
-        """Step to ``t_target`` exactly, in equal steps no longer than ``dt``."""
-        dt = self.scene.dt if dt is None else dt
-        span = t_target - self.t
-        if span <= 0:
-            return
-        n = max(1, int(np.ceil(span / dt - 1e-9)))
-        h = span / n
-        for _ in range(n):
-            self.step(h)
-            if on_step is not None:
-                on_step(h)
-        self.t = float(t_target)
+        """Step to ``t_target`` exactly, in equal steps no longer than ``dt`` (scene dt)."""
+        stepping.advance(self, t_target, self.scene.dt if dt is None else dt, on_step)
 
 
 def build_continuum(scene: Scene, effects: list) -> ContinuumModel:

@@ -36,6 +36,7 @@ from .guard import Guard
 from .observables import ContinuumSampler, bacteria_fraction
 from .pictures import save_colony_png, save_fraction_png, save_observables_plot
 from .scene import Scene, load_scene, scene_from_dict
+from .stepping import steps_in
 from .writers import CsvWriter, MemoryLog, atomic_path, atomic_write_text, read_csv
 
 RUN_MARKERS = ("scene.toml", "observables.csv")
@@ -88,11 +89,6 @@ def output_times(t_end: float, every: float) -> np.ndarray:
     else:
         times[-1] = t_end
     return times
-
-
-def steps_in(span: float, dt: float) -> int:
-    """Number of equal steps no longer than ``dt`` that cover ``span``."""
-    return max(1, int(np.ceil(span / dt - 1e-9)))
 
 
 def prepare_out(out: str | os.PathLike, overwrite: bool = False) -> Path:

@@ -688,40 +688,46 @@ def sweep(
     out_dir = Path(out if out is not None else Path("sweeps") / scene.name).resolve()
     recorded = _check_folder(out_dir, scene, vary, members)
 
-    out_dir.mkdir(parents=True, exist_ok=True)
-    with _locked(out_dir):
-        for m in members:
-            m.path = out_dir / m.name
-            if _is_finished(m.path):
-                m.status = "finished"
-                old = recorded.get(m.name, {})
-                m.info = {k: old[k] for k in ("resumed", "wall_time", "host") if k in old}
-        _write_members_csv(out_dir, vary, members)
-        state = _state(scene, vary, ensemble, seeds, members)
-        _write_state(out_dir, state)
+    for m in members:
+        m.path = out_dir / m.name
+        if _is_finished(m.path):
+            m.status = "finished"
+            old = recorded.get(m.name, {})
+            m.info = {k: old[k] for k in ("resumed", "wall_time", "host") if k in old}
+    todo = [m for m in members if m.status != "finished"]
 
-        todo = [m for m in members if m.status != "finished"]
+    with contextlib.ExitStack() as stack:
+        # connect (or start the local cluster) before writing anything: an unreachable
+        # scheduler is refused like a bad value
+        dask_client = None
+        if todo and workers != 0:
+            dask_client = stack.enter_context(_dask_client(client, workers, scheduler))
+        out_dir.mkdir(parents=True, exist_ok=True)
+        stack.enter_context(_locked(out_dir))
+        _write_members_csv(out_dir, vary, members)
+        _write_state(out_dir, _state(scene, vary, ensemble, seeds, members))
+
         bar = _progress(len(members), len(members) - len(todo), progress, f"sweep {scene.name}")
-        last_write = [time.monotonic()]
+        last_write, failures = [time.monotonic()], [0]
 
         def done(m: Member, info: dict) -> None:
             m.ran = True
             m.info = info
             m.status = info.get("status", "failed")
             m.error = info.get("error")
-            bar.update(1)
             if m.status == "failed":
-                bar.write(f"{m.name} failed: {m.error}", file=sys.stderr)
+                failures[0] += 1
+                bar.set_postfix(failed=failures[0], refresh=False)
+            bar.update(1)
             if time.monotonic() - last_write[0] > 1.0:
                 _write_state(out_dir, _state(scene, vary, ensemble, seeds, members))
                 last_write[0] = time.monotonic()
 
         try:
-            if todo and workers == 0:
+            if dask_client is not None:
+                _run_dask(dask_client, todo, done)
+            else:
                 _run_serial(todo, done)
-            elif todo:
-                with _dask_client(client, workers, scheduler) as c:
-                    _run_dask(c, todo, done)
         finally:
             bar.close()
             _write_state(out_dir, _state(scene, vary, ensemble, seeds, members))

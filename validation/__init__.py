@@ -1,0 +1,1 @@
+"""Validation scripts: each reproduces a figure of the paper or a theory check (see README.md)."""

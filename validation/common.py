@@ -1,0 +1,69 @@
+"""Shared helpers of the validation scripts: planar-front strips, output folders, CSV."""
+
+from __future__ import annotations
+
+import argparse
+import csv
+from collections.abc import Sequence
+from pathlib import Path
+
+import pdebact
+
+HERE = Path(__file__).resolve().parent
+
+
+def strip_scene(
+    D_B: float,
+    C0: float,
+    dx: float,
+    dt: float,
+    t_end: float,
+    Ly: float,
+    nonlinear=False,
+    D: float = 0.5,
+    gamma: float = 1.0,
+    b: float = 5.0,
+    every: float = 0.5,
+    nx: int = 1,
+    mu: float | None = None,
+    seed: int = 0,
+    Lx: float | None = None,
+):
+    """A planar front along y in a strip of ``nx`` columns (mean field unless ``mu``)."""
+    effects = {
+        "nutrient_diffusion": {"D": D},
+        "bacteria_diffusion": {"D_B": D_B, "nonlinear": nonlinear},
+        "growth": {"gamma": gamma},
+    }
+    if mu is not None:
+        effects["noise"] = {"mu": mu}
+    return pdebact.scene_from_dict({
+        "scene": {"kind": "continuum", "t_end": t_end, "dt": dt, "seed": seed},
+        "domain": {"Lx": Lx or nx * dx, "Ly": Ly, "nx": nx, "ny": int(round(Ly / dx))},
+        "initial": {"C0": C0, "a": 20.0, "b": b},
+        "effects": effects,
+        "output": {"every": every, "png": False},
+    })  # fmt: skip
+
+
+def parser(description: str) -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(description=description)
+    size = p.add_mutually_exclusive_group()
+    size.add_argument("--quick", action="store_true", help="small sizes (CI, a few minutes)")
+    size.add_argument("--full", action="store_true", help="sizes near the paper's (hours)")
+    p.add_argument("--out", default=None, help="output folder (default validation/results)")
+    return p
+
+
+def out_dir(arg: str | None) -> Path:
+    path = Path(arg) if arg else HERE / "results"
+    path.mkdir(parents=True, exist_ok=True)
+    return path
+
+
+def write_csv(path: Path, rows: Sequence[dict]) -> Path:
+    with open(path, "w", newline="") as fh:
+        w = csv.DictWriter(fh, fieldnames=list(rows[0]))
+        w.writeheader()
+        w.writerows(rows)
+    return path
