@@ -13,6 +13,7 @@ from .builder import build
 from .errors import DivergenceError, SceneError
 from .runner import RunInterrupted, RunResult, resume, run
 from .scene import Scene, builtin_scenes, load_scene, scene_from_dict
+from .sweep import SweepResult, sweep  # noqa: E402  (the function shadows the module name)
 
 __version__ = "0.1.0"
 
@@ -28,4 +29,6 @@ __all__ = [
     "resume",
     "run",
     "scene_from_dict",
+    "sweep",
+    "SweepResult",
 ]

@@ -1,6 +1,7 @@
 """The ``pdebact`` command line: ``run``, ``scenes``.
 
-Exit status: 0 on success, 2 for a refused scene or bad arguments, 1 for a failed run.
+Exit status: 0 on success, 2 for a refused scene or bad arguments, 1 when sweep members failed,
+3 for a diverged run, 130 when interrupted.
 """
 
 from __future__ import annotations
@@ -13,6 +14,8 @@ from pathlib import Path
 
 from .errors import DivergenceError, SceneError
 from .runner import RunInterrupted
+from .sweep import add_parser as _add_sweep_parser
+from .sweep import main as _sweep_main
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -53,6 +56,7 @@ def _parser() -> argparse.ArgumentParser:
 
     s = sub.add_parser("scenes", help="list the built-in scenes")
     s.add_argument("--debug", action="store_true", help=argparse.SUPPRESS)
+    _add_sweep_parser(sub)
     return p
 
 
@@ -105,6 +109,8 @@ def main(argv: Sequence[str] | None = None) -> int:
             return _cmd_scenes()
         if args.command == "resume":
             return _cmd_resume(args)
+        if args.command == "sweep":
+            return _sweep_main(args)
         if args.command == "render":
             from .render import render
 

@@ -32,11 +32,11 @@ Laptop
 The default is an embedded `distributed.LocalCluster` (worker processes, one thread each,
 nothing to start)::
 
-    pdebact sweep fisher-front --vary initial.C0=0.5,1,2 --ensemble 8 --workers 2 --out sw
+    pdebact sweep snb-front --vary initial.C0=0.5,1,2 --ensemble 8 --workers 2 --out sw
 
     >>> import pdebact
     >>> from pdebact.sweep import sweep
-    >>> res = sweep(pdebact.load_scene("fisher-front"), {"initial.C0": [0.5, 1, 2]},
+    >>> res = sweep(pdebact.load_scene("snb-front"), {"initial.C0": [0.5, 1, 2]},
     ...             ensemble=8, out="sw", workers=2)              # doctest: +SKIP
 
 A Python script that starts the local cluster needs an ``if __name__ == "__main__":`` guard:
@@ -50,10 +50,11 @@ The same sweep against a running Dask scheduler::
 
     dask scheduler                          # prints tcp://HOST:8786
     dask worker tcp://HOST:8786 --nthreads 1 --nworkers 4    # on every machine
-    pdebact sweep fisher-front --vary initial.C0=0.5,1,2 --ensemble 8 \\
+    pdebact sweep snb-front --vary initial.C0=0.5,1,2 --ensemble 8 \\
         --scheduler tcp://HOST:8786 --out /shared/sw
 
-or a ``--scheduler-file`` path given to ``--scheduler``, or, from Python, any
+or ``--scheduler PATH`` of the file written by ``dask scheduler --scheduler-file PATH``, or,
+from Python, any
 `distributed.Client` (e.g. of a ``dask_jobqueue.SLURMCluster``) passed as ``client=``. The
 workers need pdebact installed and must see the sweep folder at the same absolute path (a
 shared file system): they write the member folders themselves; this process writes only
@@ -324,7 +325,7 @@ def plan(scene: Scene, vary: Mapping[str, Sequence] | None, ensemble: int = 1) -
                 member_scene = point_scene.replace(**{"scene.seed": seed})
             except SceneError as exc:  # pragma: no cover - a seed from uint32 is always valid
                 raise _vary_error(values, exc) from None
-            members.append(Member(member_name(p, e), p, e, seed, values, member_scene))
+            members.append(Member(member_name(p, e), p, e, seed, dict(values), member_scene))
     return members
 
 

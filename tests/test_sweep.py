@@ -134,6 +134,7 @@ def test_conflicting_execution_options_are_refused(tmp_path, kw, key):
 
 def test_unreachable_scheduler_is_refused_before_anything_is_written(tmp_path):
     import dask
+    import distributed  # noqa: F401  (its config section must exist before it is overridden)
 
     with dask.config.set({"distributed.comm.timeouts.connect": "1s"}):
         with pytest.raises(pdebact.SceneError, match="cannot connect") as info:
