@@ -54,6 +54,11 @@ def _parser() -> argparse.ArgumentParser:
     d.add_argument("--to", help="folder for the frames (default OUT/render)")
     d.add_argument("--debug", action="store_true", help=argparse.SUPPRESS)
 
+    b = sub.add_parser("bench", help="time a step per model, grid size and solver layer")
+    b.add_argument("--quick", action="store_true", help="256² and 512² only, 1k and 10k cells")
+    b.add_argument("--out", default="bench.csv", help="CSV file for the table")
+    b.add_argument("--debug", action="store_true", help=argparse.SUPPRESS)
+
     s = sub.add_parser("scenes", help="list the built-in scenes")
     s.add_argument("--debug", action="store_true", help=argparse.SUPPRESS)
     _add_sweep_parser(sub)
@@ -109,6 +114,11 @@ def main(argv: Sequence[str] | None = None) -> int:
             return _cmd_scenes()
         if args.command == "resume":
             return _cmd_resume(args)
+        if args.command == "bench":
+            from .bench import bench
+
+            bench(quick=args.quick, out=args.out)
+            return 0
         if args.command == "sweep":
             return _sweep_main(args)
         if args.command == "render":

@@ -67,6 +67,49 @@ def choose_linear_method(method: str, tolerance: float, sigma: float | None, dt:
     return "lu"
 
 
+def choose_backend(backend: str, method: str, nonlinear: bool, nx: int) -> str:
+    """Resolve ``solver.backend = "auto"``: the fast spectral layer wherever it is accurate.
+
+    `pdebact.spectral` solves the same discrete equations as FiPy builds, ≈ 20–30× faster. Its
+    direct solve of constant-coefficient diffusion (a DCT or FFT along x, tridiagonal solves along
+    y) keeps every cell's relative accuracy ahead of a front that is planar along y, as LU does;
+    its preconditioned CG (nutrient, nonlinear diffusion) has the same absolute errors as FiPy's
+    CG. So "auto" is "spectral" unless the run needs LU for a pulled field solved by CG: a
+    mean-field (``method`` resolved to "lu") nonlinear bacteria diffusion on more than one column.
+    """
+    if backend != "auto":
+        return backend
+    if method == "lu" and nonlinear and nx > 1:
+        return "fipy"
+    return "spectral"
+
+
+class _SpectralEquation:
+    """Adapter: a `spectral.SpectralEquation` that reads and writes a FiPy cell variable."""
+
+    def __init__(self, var, equation) -> None:
+        self.var = var
+        self.equation = equation
+        self.fallbacks = 0
+
+    @property
+    def terms(self) -> tuple[str, ...]:
+        return self.equation.terms
+
+    @property
+    def iterations(self) -> int:
+        return self.equation.iterations
+
+    @property
+    def solves(self) -> int:
+        return self.equation.solves
+
+    def solve(self, dt: float) -> np.ndarray:
+        new = self.equation.solve(fvm.values(self.var), dt)
+        fvm.set_values(self.var, new)
+        return new
+
+
 class ContinuumModel:
     """A continuum model built from a scene: its grid, fields, equations and noise.
 
@@ -98,12 +141,55 @@ class ContinuumModel:
         solver = fvm.SolverConfig(
             scene.solver.tolerance, scene.solver.max_iterations, self.linear_method
         )
+        nonlinear = any(
+            isinstance(t, Diffusion) and t.weight is not None for t in spec.terms["rho_b"]
+        )
+        self.backend = choose_backend(scene.solver.backend, self.linear_method, nonlinear, d.nx)
 
         self.gamma = 0.0
         for term in spec.terms["c"]:
             if isinstance(term, Consumption):
                 self.gamma = term.rate
-        self.equations: dict[str, fvm.ImplicitEquation] = {}
+        self.equations: dict[str, Any] = {}
+        if self.backend == "spectral":
+            self._build_spectral(spec)
+        else:
+            self._build_fipy(spec, solver)
+
+        self._rng = None
+        if spec.noise is not None:
+            (noise_seq,) = scene.rng_streams(1)
+            self._rng = np.random.default_rng(noise_seq)
+
+    def _build_spectral(self, spec: ContinuumSpec) -> None:
+        from .spectral import SpectralEquation
+
+        tol, maxit = self.scene.solver.tolerance, self.scene.solver.max_iterations
+        c_diff = [t for t in spec.terms["c"] if isinstance(t, Diffusion)]
+        if spec.terms["c"]:
+            eq = SpectralEquation(
+                self.grid,
+                diffusion=c_diff[0].coeff if c_diff else None,
+                sink=(lambda: self.gamma * fvm.values(self._rho_b)) if self.gamma > 0 else None,
+                tolerance=tol, max_iterations=maxit,
+            )  # fmt: skip
+            self.equations["c"] = _SpectralEquation(self._c, eq)
+        b_diff = [t for t in spec.terms["rho_b"] if isinstance(t, Diffusion)]
+        if spec.terms["rho_b"]:
+            weight = None
+            if b_diff and b_diff[0].weight is not None:
+                weight = lambda: np.maximum(fvm.values(self._c), 0.0)  # noqa: E731
+            eq = SpectralEquation(
+                self.grid,
+                diffusion=b_diff[0].coeff if b_diff else None,
+                weight=weight,
+                source=(lambda: fvm.values(self._transfer))
+                if spec.has("rho_b", Transfer) else None,
+                tolerance=tol, max_iterations=maxit,
+            )  # fmt: skip
+            self.equations["rho_b"] = _SpectralEquation(self._rho_b, eq)
+
+    def _build_fipy(self, spec: ContinuumSpec, solver: fvm.SolverConfig) -> None:
         c_diff = [t for t in spec.terms["c"] if isinstance(t, Diffusion)]
         if spec.terms["c"]:
             self.equations["c"] = fvm.ImplicitEquation(
@@ -125,11 +211,6 @@ class ContinuumModel:
                 source=self._transfer if has_transfer else None,
                 solver=solver,
             )
-
-        self._rng = None
-        if spec.noise is not None:
-            (noise_seq,) = scene.rng_streams(1)
-            self._rng = np.random.default_rng(noise_seq)
 
     # ------------------------------------------------------------------ state
 

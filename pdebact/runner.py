@@ -212,6 +212,18 @@ def vtk_fields(model, kind: str) -> dict[str, np.ndarray]:
     return {"rho_B": rho_b, "c": c, "rho": rho_b + c, "u": bacteria_fraction(rho_b, c)}
 
 
+def _solver_description(model) -> str:
+    if getattr(model, "backend", "fipy") == "spectral":
+        return (
+            "pdebact.spectral: direct DCT/FFT-along-x + tridiagonal solves for constant "
+            "coefficients, preconditioned CG (criterion 'initial') otherwise"
+        )
+    return {
+        "lu": "scipy SuperLU (FiPy LinearLUSolver)",
+        "cg": "scipy conjugate gradients (FiPy LinearCGSolver), criterion 'initial'",
+    }[model.linear_method]
+
+
 class _Run:
     """The state of one run loop: model, sampler, writers, position in the output plan."""
 
@@ -371,12 +383,8 @@ class _Run:
                 "steps": model.steps,
                 "grid_cells": model.grid.n_cells,
                 "solver": {
-                    "backend": "fipy",
-                    "linear_solver": {
-                        "lu": "scipy SuperLU (FiPy LinearLUSolver)",
-                        "cg": "scipy conjugate gradients (FiPy LinearCGSolver), "
-                        "criterion 'initial'",
-                    }[model.linear_method],
+                    "backend": getattr(model, "backend", "fipy"),
+                    "linear_solver": _solver_description(model),
                     "tolerance": scene.solver.tolerance,
                     "stats": model.solver_stats(),
                 },

@@ -48,7 +48,9 @@ OUTPUT_SCHEMA = {
 }
 
 SOLVER_SCHEMA = {
-    "backend": Param("str", default="auto", choices=("auto", "fipy"), doc="linear-solver layer"),
+    "backend": Param(
+        "str", default="auto", choices=("auto", "fipy", "spectral"), doc="solver layer (see docs)"
+    ),
     "method": Param(
         "str", default="auto", choices=("auto", "lu", "cg"), doc="linear solver (see the docs)"
     ),

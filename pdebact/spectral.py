@@ -28,24 +28,37 @@ How each case is solved (``SpectralEquation.last_method`` names the one used):
 ``"tridiagonal"`` nx = 1 with variable coefficients: the system is tridiagonal, solved directly
                  by LAPACK ``dptsv`` (no iteration).
 ``"pcg"``        variable sink and/or variable Γ: conjugate gradients on the SPD system with a
-                 matrix-free 5-point operator, preconditioned by the exact (``"direct"``) solve of
-                 the constant-coefficient operator with :math:`\bar\Gamma` = mean of the face
-                 coefficients and :math:`\bar k` = mean of k. Initial guess f_old and the stopping
+                 matrix-free, vectorised 5-point operator. Initial guess f_old and the stopping
                  rule ``||r|| <= tolerance * ||r0||`` are those of FiPy's CG with
-                 ``criterion="initial"``.
+                 ``criterion="initial"``. Preconditioner (``last_preconditioner``; "auto" picks):
+                 ``"spectral"``, the exact solve of the constant operator with k̄ = mean k and
+                 Γ̄ = max Γ_f (for the nutrient equation: 5 iterations at D dt/dx² = 13, where
+                 plain CG needs ~100); ``"blend"`` for variable Γ with regions of small Γ,
+                 S P⁻¹ S + (1 − θ) diag(A)⁻¹ (the transform solve where diffusion is strong,
+                 Jacobi where it vanishes); ``"jacobi"`` when the system is close to diagonal
+                 (then a transform costs more than it saves). No constant-coefficient
+                 preconditioner can do better than κ ≈ (1 + dt k_max)/(1 + dt k_min) for a
+                 variable sink, nor than plain CG where Γ vanishes on a region: the choice of k̄
+                 (mean, mid-range, max, min) and of Γ̄ (mean, max, median, ...) changed the
+                 iteration counts by at most one (measured at 256²).
 
 Accuracy far below the maximum (pulled fronts). A global transform or an iterative solve leaves an
 absolute error of about ``eps`` (or the tolerance) × max|f| in every cell, of either sign, while a
 Gaussian elimination of an M-matrix with a non-negative right-hand side only adds non-negative
 numbers, so each cell keeps its relative accuracy. The ``"lines"`` transform mixes cells only
 along x: a profile that varies along y (a planar front moving in y) keeps componentwise relative
-accuracy in y, also exponentially far ahead of the front (measured: relative error ~1e-15 in cells
-with f < 1e-20, where the 2D DCT's error is ~1e+20). With a rough front the error in a cell is
-≈ eps × the largest value in its row. The PCG path has the usual absolute error ~ tolerance.
+accuracy in y, also exponentially far ahead of the front (measured for f = exp(−y), dx = 0.25,
+D dt/dx² = 1: relative error ≤ 3e-16 in the cells with f < 1e-20, as LU, where the 2D DCT's is up
+to 1e+27 with half of those cells negative, ≈ −4e-17). With a rough front the error in a cell is
+≈ eps × the largest value in its row (1e-7 relative for a front displaced by 20 decay lengths
+along x). The PCG path has the usual absolute error ~ tolerance × ||f||; it conserves Σf only to
+about the tolerance (the final residual's sum), except with the "spectral" preconditioner and
+no sink (round-off).
 """
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
 from typing import TYPE_CHECKING
 
@@ -59,10 +72,11 @@ if TYPE_CHECKING:  # the grid type only; importing fvm would import FiPy
 __all__ = ["SpectralEquation", "ConstantSolver"]
 
 _TRANSFORMS = ("lines", "dct")
-# Below this many (real) x modes the y systems are solved one mode at a time with LAPACK dptsv
-# (per-call overhead ~10 µs) instead of the row-by-row vectorised Thomas sweep (~1 µs per numpy
-# call, 4 calls per row): measured crossover on this machine.
-_COLUMN_MODES = 24
+_PRECONDITIONERS = ("auto", "jacobi", "spectral", "blend")
+# Up to this many x modes the y systems are solved one mode at a time by LAPACK dptsv (≈ 8 µs
+# + 20 ns per row and mode) instead of the row-by-row vectorised Thomas sweep (≈ 2 µs per row):
+# measured crossover ≈ 70 modes for ny = 256 ... 4096 on this machine.
+_COLUMN_MODES = 64
 
 
 def _laplacian_eigenvalues(n: int, h: float, periodic: bool) -> np.ndarray:
@@ -101,9 +115,7 @@ class ConstantSolver:
         self.lam_x = _laplacian_eigenvalues(self.nx, self.dx, self.periodic)
         self.lam_y = _laplacian_eigenvalues(self.ny, self.dy, False)
         self.n_modes = self.lam_x.size  # x modes (complex ones for periodic-x)
-        # width of a transformed row in float64 numbers (a complex mode is two)
-        width = self.n_modes * (2 if self.periodic and self.nx > 1 else 1)
-        self.columns = transform == "lines" and width <= _COLUMN_MODES
+        self.columns = transform == "lines" and self.n_modes <= _COLUMN_MODES
         self._counts = _neighbour_counts(self.ny)
         self._key: tuple[float, float] | None = None
         self._inv: np.ndarray | None = None  # dct: 1/eigenvalue; lines (rows): 1/pivot
@@ -111,8 +123,17 @@ class ConstantSolver:
 
     # ------------------------------------------------------------------ set-up
 
-    def prepare(self, a: float, G: float) -> None:
-        """Factorise for ``a + G (L_x + L_y)`` (kept until called with other values)."""
+    def prepare(self, a: float, G: float, rtol: float = 0.0) -> None:
+        """Factorise for ``a + G (L_x + L_y)`` (kept until called with other values).
+
+        With ``rtol > 0`` (a preconditioner) ``a`` and ``G`` are first rounded to a logarithmic
+        grid of relative spacing ``rtol``, so that the factorisation is reused while they change
+        by less than that, and yet depends only on the current values, never on the history: a
+        run resumed from a checkpoint takes exactly the same iterates (bit for bit).
+        """
+        if rtol > 0.0:
+            h = math.log1p(rtol)
+            a, G = (math.exp(round(math.log(v) / h) * h) if v > 0 else v for v in (a, G))
         key = (float(a), float(G))
         if key == self._key:
             return
@@ -264,16 +285,30 @@ class SpectralEquation:
         faster, and componentwise accurate along y), or the 2D DCT/FFT diagonalisation.
     workers : int, keyword only
         Threads for scipy.fft (1: the machine is shared).
+    preconditioner : {"auto", "spectral", "blend", "jacobi"}, keyword only
+        PCG preconditioner (see `_setup_preconditioner`); "auto" chooses per solve.
 
     Attributes
     ----------
     terms : tuple of str
         ``"diffusion"``, ``"sink"``, ``"source"`` as present (as `fvm.ImplicitEquation.terms`).
     iterations, solves : int
-        Totals of PCG iterations and of linear solves (direct solves count 0 iterations).
-    last_method : str
-        How the last step was solved (see the module docstring).
+        Totals of PCG iterations and of linear solves (direct, tridiagonal and PCG solves; the
+        zero and diagonal shortcuts are not counted; direct solves add 0 iterations).
+    last_method, last_iterations, last_preconditioner
+        How the last step was solved (see the module docstring), with how many PCG iterations
+        and which preconditioner.
+
+    `apply` gives the matrix-free operator (for checks): ``apply(solve(f, dt), dt)`` returns
+    ``f + dt s`` to round-off on the direct paths.
     """
+
+    # preconditioner="auto" picks "jacobi" when max σ is at most this (constant Γ / variable Γ);
+    # measured crossovers of the solve time at 256² and 1024² (see `_setup_preconditioner`)
+    jacobi_below_constant = 1.0
+    jacobi_below_variable = 4.0
+    blend_threshold = 0.5  # θ = min(1, σ/(blend_threshold·σ̄)) in the "blend" preconditioner
+    reuse_rtol = 0.02  # keep the preconditioner's factorisation while ā, Γ̄ change less than this
 
     def __init__(
         self,
@@ -287,6 +322,7 @@ class SpectralEquation:
         *,
         transform: str = "lines",
         workers: int = 1,
+        preconditioner: str = "auto",
     ) -> None:
         if weight is not None and diffusion is None:
             raise ValueError("a diffusion weight needs a diffusion coefficient")
@@ -305,8 +341,12 @@ class SpectralEquation:
         self.solves = 0
         self.last_method = ""
         self.last_iterations = 0
+        self.last_preconditioner = ""
+        if preconditioner not in _PRECONDITIONERS:
+            raise ValueError(f"preconditioner must be one of {_PRECONDITIONERS}")
+        self.preconditioner = preconditioner
         self._constant = ConstantSolver(grid, transform, workers)
-        self._work: dict[str, np.ndarray] | None = None  # PCG buffers, allocated on first use
+        self._work: dict[str, np.ndarray] = {}  # work arrays, allocated on first use
 
     @property
     def terms(self) -> tuple[str, ...]:
@@ -329,9 +369,11 @@ class SpectralEquation:
         self.last_iterations = 0
 
         b = f_old.copy()  # right-hand side f_old + dt s, then the solution
-        if s is not None:
+        if isinstance(s, float):
             b += dt * s
-        if (s is None or not np.any(s)) and not np.any(f_old):
+        elif s is not None:
+            blas.daxpy(s, b, a=dt)  # in place
+        if not np.any(f_old) and (s is None or not np.any(s)):
             self.last_method = "zero"
             return b  # zeros (FiPy's relative criterion would divide 0 by 0)
 
@@ -362,7 +404,7 @@ class SpectralEquation:
         elif k_const is not None:
             diag = 1.0 + dt * k_const
         else:
-            diag = np.multiply(k, dt)
+            diag = np.multiply(k, dt, out=self._buf("diag", (self.n,)))
             diag += 1.0
         cx, cy = self._face_coefficients(D, w, dt)
         if self.nx == 1:
@@ -380,12 +422,12 @@ class SpectralEquation:
             return sx, sy
         W = w.reshape(self.ny, self.nx)
         nfx = self.nx if self.periodic else self.nx - 1
-        cx = np.empty((self.ny, nfx))
+        cx = self._buf("cx", (self.ny, nfx))
         np.add(W[:, 1:], W[:, :-1], out=cx[:, : self.nx - 1])
         if self.periodic:
             np.add(W[:, 0], W[:, -1], out=cx[:, -1])
         cx *= 0.5 * sx
-        cy = np.empty((self.ny - 1, self.nx))
+        cy = self._buf("cy", (self.ny - 1, self.nx))
         np.add(W[1:], W[:-1], out=cy)
         cy *= 0.5 * sy
         return cx, cy
@@ -412,15 +454,20 @@ class SpectralEquation:
         self._apply(f, out, diag, cx, cy, self._buffers())
         return out
 
+    def _buf(self, name: str, shape: tuple[int, ...]) -> np.ndarray:
+        """A work array kept between solves (allocated on first use)."""
+        arr = self._work.get(name)
+        if arr is None or arr.shape != shape:
+            arr = self._work[name] = np.empty(shape)
+        return arr
+
     def _buffers(self) -> dict[str, np.ndarray]:
-        if self._work is None:
-            ny, nx = self.ny, self.nx
-            nfx = nx if self.periodic else nx - 1
-            self._work = {
-                "fx": np.empty((ny, nfx)),
-                "fy": np.empty((ny - 1, nx)),
-                **{name: np.empty(self.n) for name in ("r", "z", "p", "q")},
-            }
+        """The operator's and the PCG's work arrays."""
+        ny, nx = self.ny, self.nx
+        self._buf("fx", (ny, nx if self.periodic else nx - 1))
+        self._buf("fy", (ny - 1, nx))
+        for name in ("r", "z", "p", "q"):
+            self._buf(name, (self.n,))
         return self._work
 
     def _apply(self, f, out, diag, cx, cy, work) -> None:
@@ -463,54 +510,183 @@ class SpectralEquation:
             raise RuntimeError(f"LAPACK dptsv failed (info={info})")
         return x[:, 0].copy()
 
-    def _preconditioner_coefficients(self, diag, cx, cy) -> tuple[float, float]:
-        """(a, G) of the constant operator ``a + G(L_x + L_y)`` used as preconditioner.
+    def _diffusion_diagonal(self, cx, cy, name: str = "sig") -> np.ndarray:
+        """σ_P = Σ_faces dt Γ_f/h_f² of every cell (the diffusion part of the diagonal), 2D."""
+        ny, nx = self.ny, self.nx
+        sig = self._buf(name, (self.n,)).reshape(ny, nx)
+        sig.fill(0.0)
+        if nx > 1:
+            CX = np.broadcast_to(cx, (ny, nx if self.periodic else nx - 1))
+            sig[:, : nx - 1] += CX[:, : nx - 1]
+            sig[:, 1:] += CX[:, : nx - 1]
+            if self.periodic:
+                sig[:, -1] += CX[:, -1]
+                sig[:, 0] += CX[:, -1]
+        if ny > 1:
+            CY = np.broadcast_to(cy, (ny - 1, nx))
+            sig[:-1] += CY
+            sig[1:] += CY
+        return sig
 
-        a = mean of the diagonal 1 + dt k (k̄ = mean k); G = dt Γ̄ with Γ̄ the mean of the
-        interior face coefficients (x and y faces together, each scaled back by its h²).
+    def _setup_preconditioner(self, diag, cx, cy) -> tuple[str, dict]:
+        """Choose and build the preconditioner for this solve; returns (kind, data).
+
+        σ_P = Σ_faces dt Γ_f/h_f² is the diffusion part of the diagonal of A.
+
+        - ``"jacobi"``: z = r / diag(A). "auto" takes it when the system is close to diagonal,
+          max σ ≤ `jacobi_below_constant` (1, constant Γ) or `jacobi_below_variable` (4,
+          variable Γ): a CG iteration then costs ~2.5× less than one with a transform, which
+          does not save enough iterations there (measured, 256² and 1024², tolerance 1e-10).
+        - ``"spectral"``: the exact solve of the constant operator
+          P = ā + dt Γ̄ (L_x + L_y), ā = mean of 1 + dt k, Γ̄ = max Γ_f (Γ if constant).
+        - ``"blend"`` (variable Γ): z = S P⁻¹ S r + (1 − θ) r / diag(A) with
+          θ_P = min(1, σ_P / (blend_threshold · σ̄_P)), σ̄ the σ of P, S = √θ: the transform
+          solve where the diffusion is strong, Jacobi where it vanishes (where Γ ≈ 0 no
+          constant-coefficient preconditioner beats plain CG). "auto" takes it when some
+          cell has θ < 1, else "spectral".
         """
-        a = float(diag) if np.isscalar(diag) else float(np.mean(diag))
+        kind = self.preconditioner
         if np.isscalar(cx):
-            return a, float(cx) * self.dx**2
-        total = float(cx.sum()) * self.dx**2 + float(cy.sum()) * self.dy**2
-        count = cx.size + cy.size
-        G = total / count if count else 0.0
-        return a, G
+            nfx = 0 if self.nx == 1 else (2 if self.periodic or self.nx > 2 else 1)
+            sig_max = float(cx) * nfx + float(cy) * min(2, self.ny - 1)
+            sig = None
+        else:
+            sig = self._diffusion_diagonal(cx, cy).reshape(-1)
+            sig_max = float(sig.max())
+        G = 0.0
+        if not np.isscalar(cx):
+            G = max(
+                float(cx.max()) * self.dx**2 if cx.size else 0.0,
+                float(cy.max()) * self.dy**2 if cy.size else 0.0,
+            )
+        theta = None
+        if kind == "auto":
+            limit = self.jacobi_below_constant if sig is None else self.jacobi_below_variable
+            if sig_max <= limit:
+                kind = "jacobi"
+            elif sig is None:
+                kind = "spectral"
+            else:
+                theta = self._blend_weights(sig, G)
+                kind = "blend" if float(theta.min()) < 1.0 else "spectral"
+        data: dict = {}
+        if kind in ("jacobi", "blend"):
+            if sig is None:
+                sig = self._diffusion_diagonal(cx, cy).reshape(-1)
+            d_A = np.add(sig, diag, out=self._buf("inv_d", (self.n,)))
+            data["inv_d"] = np.reciprocal(d_A, out=d_A)
+        if kind in ("spectral", "blend"):
+            a = float(diag) if np.isscalar(diag) else float(np.mean(diag))
+            if np.isscalar(cx):
+                G = float(cx) * self.dx**2
+            self._constant.prepare(a, G, rtol=self.reuse_rtol)
+            if kind == "spectral" and np.isscalar(cx) and not np.isscalar(diag):
+                # A = P + E with E = diag(1 + dt k − ā) diagonal: see `_pcg` ("split")
+                if self._constant._key[1] != G:
+                    self._constant.prepare(a, G)
+                a0 = self._constant._key[0]
+                data["e"] = np.subtract(diag, a0, out=self._buf("e", (self.n,)))
+        if kind == "blend":
+            if theta is None:
+                theta = self._blend_weights(sig, G)
+            data["inv_d"] *= 1.0 - theta
+            data["s"] = np.sqrt(theta, out=theta)
+            data["tmp"] = self._buf("tmp", (self.n,))
+        self.last_preconditioner = kind
+        return kind, data
+
+    def _blend_weights(self, sig: np.ndarray, G: float) -> np.ndarray:
+        """θ_P = min(1, σ_P / (blend_threshold · σ̄_P)), σ̄ the σ of Γ̄ = G (flat)."""
+        ref = self._diffusion_diagonal(G / self.dx**2, G / self.dy**2, name="tmp").reshape(-1)
+        ref *= self.blend_threshold
+        theta = self._buf("s", (self.n,))
+        theta.fill(1.0)
+        np.divide(sig, ref, out=theta, where=ref > 0)
+        np.minimum(theta, 1.0, out=theta)
+        return theta
+
+    def _precondition(self, kind, data, r, z) -> None:
+        """z = M⁻¹ r."""
+        if kind == "jacobi":
+            np.multiply(r, data["inv_d"], out=z)
+            return
+        shape = (self.ny, self.nx)
+        if kind == "spectral":
+            self._constant.solve(r.reshape(shape), out=z.reshape(shape))
+            return
+        s, tmp = data["s"], data["tmp"]
+        np.multiply(r, s, out=z)
+        self._constant.solve(z.reshape(shape), out=z.reshape(shape))
+        z *= s
+        np.multiply(r, data["inv_d"], out=tmp)
+        z += tmp
 
     def _pcg(self, x0, b, diag, cx, cy) -> np.ndarray:
+        """Preconditioned CG from x0 = f_old until ||r|| <= tolerance·||r0|| (FiPy's "initial").
+
+        With the "spectral" preconditioner of a constant-Γ operator, A = P + E where P is the
+        preconditioner's own operator and E a diagonal ("split"): then P p is carried along
+        (P z = r, so P p_new = r + β P p) and A p = P p + E p costs two vector operations
+        instead of the stencil; the true residual is checked by one stencil product at the end
+        (and the iteration continues from there if round-off made the two differ).
+        """
         work = self._buffers()
         r, z, p, q = work["r"], work["z"], work["p"], work["q"]
-        a, G = self._preconditioner_coefficients(diag, cx, cy)
-        solver = self._constant
-        solver.prepare(a, G)
-        shape = (self.ny, self.nx)
-
         x = x0.copy()
         self._apply(x, q, diag, cx, cy, work)
         np.subtract(b, q, out=r)
         rnorm0 = float(np.sqrt(np.dot(r, r)))
         if rnorm0 == 0.0:
             return x
+        kind, data = self._setup_preconditioner(diag, cx, cy)
+        e = data.get("e")
+        w = None if e is None else self._buf("w", (self.n,))  # P p in the split form
         target = self.tolerance * rnorm0
-        solver.solve(r.reshape(shape), out=z.reshape(shape))
-        np.copyto(p, z)
-        rz = float(np.dot(r, z))
-        for it in range(1, self.max_iterations + 1):
-            self._apply(p, q, diag, cx, cy, work)
+        restart = True
+        it = 0
+        while it < self.max_iterations:
+            it += 1
+            if restart:
+                self._precondition(kind, data, r, z)
+                np.copyto(p, z)
+                if w is not None:
+                    np.copyto(w, r)
+                rz = float(np.dot(r, z))
+                restart = False
+            if w is None:
+                self._apply(p, q, diag, cx, cy, work)
+            else:
+                np.multiply(e, p, out=q)
+                q += w
             alpha = rz / float(np.dot(p, q))
             blas.daxpy(p, x, a=alpha)  # x += alpha p (in place)
             blas.daxpy(q, r, a=-alpha)  # r -= alpha q
             if float(np.sqrt(np.dot(r, r))) <= target:
-                self.iterations += it
-                self.last_iterations = it
-                return x
-            solver.solve(r.reshape(shape), out=z.reshape(shape))
+                if w is None:
+                    break
+                self._apply(x, q, diag, cx, cy, work)  # the true residual
+                np.subtract(b, q, out=r)
+                if float(np.sqrt(np.dot(r, r))) <= target:
+                    break
+                restart = True
+                continue
+            self._precondition(kind, data, r, z)
             rz_new = float(np.dot(r, z))
-            blas.daxpy(p, z, a=rz_new / rz)  # z += beta p, then z is the new direction
+            beta = rz_new / rz
+            blas.daxpy(p, z, a=beta)  # z += beta p, then z is the new direction
             p, z = z, p
+            if w is not None:  # P p_new = r + beta P p
+                blas.dscal(beta, w)
+                blas.daxpy(r, w)
             rz = rz_new
-        self.iterations += self.max_iterations
-        raise RuntimeError(
-            f"spectral PCG did not reach tolerance {self.tolerance:g} in {self.max_iterations} "
-            f"iterations (residual {np.sqrt(np.dot(r, r)) / rnorm0:.3g} of the initial)"
-        )
+        else:
+            self.iterations += it
+            self.last_iterations = it
+            raise RuntimeError(
+                f"spectral PCG did not reach tolerance {self.tolerance:g} in "
+                f"{self.max_iterations} iterations (residual "
+                f"{np.sqrt(np.dot(r, r)) / rnorm0:.3g} of the initial)"
+            )
+        self.iterations += it
+        self.last_iterations = it
+        return x

@@ -1,0 +1,67 @@
+"""The spectral solver layer takes the same step as FiPy, for every model, and conserves mass."""
+
+import numpy as np
+import pytest
+
+import pdebact
+from pdebact.continuum import choose_backend
+from tests.helpers import small_scene
+
+MODELS = {
+    "NB": (False, False),
+    "NBNL": (True, False),
+    "sNB": (False, True),
+    "sNBNL": (True, True),
+}
+
+
+def _effects(nonlinear, noisy):
+    eff = {
+        "nutrient_diffusion": {"D": 0.1},
+        "bacteria_diffusion": {"D_B": 5e-3, "nonlinear": nonlinear},
+        "growth": {"gamma": 1.0},
+    }
+    if noisy:
+        eff["noise"] = {"mu": 0.05}
+    return eff
+
+
+@pytest.mark.parametrize("boundary", ["neumann", "periodic-x"])
+@pytest.mark.parametrize("name", list(MODELS))
+def test_spectral_step_equals_fipy_step(name, boundary):
+    nonlinear, noisy = MODELS[name]
+    kw = {"domain.boundary": boundary, "solver.tolerance": 1e-12}
+    eff = _effects(nonlinear, noisy)
+    ref_kw = {**kw, "solver.backend": "fipy", "solver.method": "lu"}
+    ref = pdebact.build(small_scene(eff, n=24, C0=2.0, **ref_kw))
+    fast = pdebact.build(small_scene(eff, n=24, C0=2.0, **kw, **{"solver.backend": "spectral"}))
+    assert ref.backend == "fipy" and fast.backend == "spectral"
+    m0 = (fast.rho_b + fast.c).sum()
+    # with noise only one step is comparable: after it, differences at the solver tolerance
+    # change which cells are exactly 0 or 1, hence which cells draw random numbers
+    for _ in range(1 if noisy else 3):
+        ref.step(0.05)
+        fast.step(0.05)
+        # same noise (same stream, same draws); solves agree to the CG tolerance of the change
+        np.testing.assert_allclose(fast.c, ref.c, rtol=1e-9, atol=1e-12)
+        np.testing.assert_allclose(fast.rho_b, ref.rho_b, rtol=1e-9, atol=1e-12)
+        assert abs((fast.rho_b + fast.c).sum() - m0) <= 1e-13 * m0
+        assert fast.rho_b.min() >= 0 and fast.c.min() >= 0
+
+
+def test_auto_backend_rule():
+    assert choose_backend("auto", "cg", nonlinear=True, nx=64) == "spectral"
+    assert choose_backend("auto", "lu", nonlinear=False, nx=64) == "spectral"
+    assert choose_backend("auto", "lu", nonlinear=True, nx=64) == "fipy"
+    assert choose_backend("auto", "lu", nonlinear=True, nx=1) == "spectral"
+    assert choose_backend("fipy", "cg", nonlinear=False, nx=8) == "fipy"
+    m = pdebact.build(small_scene(_effects(True, False), n=8))
+    assert m.backend == "fipy" and m.linear_method == "lu"
+
+
+def test_run_records_backend(tmp_path):
+    import json
+
+    pdebact.run(small_scene(_effects(False, True), n=8, t_end=0.5), out=tmp_path / "r")
+    meta = json.loads((tmp_path / "r" / "run.json").read_text())
+    assert meta["solver"]["backend"] == "spectral"
