@@ -46,8 +46,11 @@ def continuum_scene(model: str, n: int, backend: str):
 
 
 def time_continuum(model: str, n: int, backend: str, steps: int) -> dict:
-    """Build a model, take one warm-up step, then time ``steps`` steps."""
-    tracemalloc.start()
+    """Build a model, take one warm-up step, then time ``steps`` steps.
+
+    The peak memory is measured in a second pass (build and one step under tracemalloc),
+    because tracemalloc slows numpy's allocations and would distort the timing.
+    """
     t0 = time.perf_counter()
     m = build(continuum_scene(model, n, backend))
     m.step(0.05)
@@ -56,11 +59,17 @@ def time_continuum(model: str, n: int, backend: str, steps: int) -> dict:
     for _ in range(steps):
         m.step(0.05)
     wall = (time.perf_counter() - t0) / steps
+    used = m.backend
+    del m
+    tracemalloc.start()
+    m = build(continuum_scene(model, n, backend))
+    m.step(0.05)
     _, peak = tracemalloc.get_traced_memory()
     tracemalloc.stop()
+    del m
     cells = n * n
     return {
-        "model": model, "backend": m.backend, "cells": cells, "steps": steps,
+        "model": model, "backend": used, "cells": cells, "steps": steps,
         "s_per_step": wall, "us_per_cell_step": 1e6 * wall / cells,
         "cell_steps_per_s": cells / wall, "peak_bytes_per_cell": peak / cells,
         "build_and_first_step_s": warm,

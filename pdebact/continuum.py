@@ -84,30 +84,26 @@ def choose_backend(backend: str, method: str, nonlinear: bool, nx: int) -> str:
     return "spectral"
 
 
-class _SpectralEquation:
-    """Adapter: a `spectral.SpectralEquation` that reads and writes a FiPy cell variable."""
+class _FipyEquation:
+    """Adapter: an `fvm.ImplicitEquation` fed from the model's numpy fields.
 
-    def __init__(self, var, equation) -> None:
-        self.var = var
+    ``sync`` copies the fields the FiPy terms depend on (ρ_B for the sink, c for the face
+    coefficient, the transfer) into their FiPy variables before the solve.
+    """
+
+    def __init__(self, equation: fvm.ImplicitEquation, sync) -> None:
         self.equation = equation
-        self.fallbacks = 0
+        self.sync = sync
 
-    @property
-    def terms(self) -> tuple[str, ...]:
-        return self.equation.terms
+    terms = property(lambda self: self.equation.terms)
+    iterations = property(lambda self: self.equation.iterations)
+    solves = property(lambda self: self.equation.solves)
+    fallbacks = property(lambda self: self.equation.fallbacks)
 
-    @property
-    def iterations(self) -> int:
-        return self.equation.iterations
-
-    @property
-    def solves(self) -> int:
-        return self.equation.solves
-
-    def solve(self, dt: float) -> np.ndarray:
-        new = self.equation.solve(fvm.values(self.var), dt)
-        fvm.set_values(self.var, new)
-        return new
+    def solve(self, f_old: np.ndarray, dt: float) -> np.ndarray:
+        self.sync()
+        fvm.set_values(self.equation.var, f_old)
+        return self.equation.solve(dt)
 
 
 class ContinuumModel:
@@ -126,10 +122,9 @@ class ContinuumModel:
         d = scene.domain
         self.grid = fvm.rectangle(d.Lx, d.Ly, d.nx, d.ny, periodic_x=d.boundary == "periodic-x")
         ini = scene.initial
-        rho_b, c = initial_fields(self.grid, ini.C0, ini.a, ini.b)
-        self._rho_b = fvm.cell_field(self.grid, "rho_B", rho_b)
-        self._c = fvm.cell_field(self.grid, "c", c)
-        self._transfer = fvm.cell_field(self.grid, "transfer", 0.0)
+        # the state: flat numpy arrays in FiPy order (FiPy variables exist on the FiPy path only)
+        self._rb, self._cc = initial_fields(self.grid, ini.C0, ini.a, ini.b)
+        self._transfer = np.zeros(self.grid.n_cells)
         self.t = 0.0
         self.steps = 0
         self.noise_sigma: float | None = None
@@ -167,62 +162,71 @@ class ContinuumModel:
         tol, maxit = self.scene.solver.tolerance, self.scene.solver.max_iterations
         c_diff = [t for t in spec.terms["c"] if isinstance(t, Diffusion)]
         if spec.terms["c"]:
-            eq = SpectralEquation(
+            self.equations["c"] = SpectralEquation(
                 self.grid,
                 diffusion=c_diff[0].coeff if c_diff else None,
-                sink=(lambda: self.gamma * fvm.values(self._rho_b)) if self.gamma > 0 else None,
+                sink=(lambda: self.gamma * self._rb) if self.gamma > 0 else None,
                 tolerance=tol, max_iterations=maxit,
             )  # fmt: skip
-            self.equations["c"] = _SpectralEquation(self._c, eq)
         b_diff = [t for t in spec.terms["rho_b"] if isinstance(t, Diffusion)]
         if spec.terms["rho_b"]:
             weight = None
             if b_diff and b_diff[0].weight is not None:
-                weight = lambda: np.maximum(fvm.values(self._c), 0.0)  # noqa: E731
-            eq = SpectralEquation(
+                weight = lambda: np.maximum(self._cc, 0.0)  # noqa: E731
+            self.equations["rho_b"] = SpectralEquation(
                 self.grid,
                 diffusion=b_diff[0].coeff if b_diff else None,
                 weight=weight,
-                source=(lambda: fvm.values(self._transfer))
-                if spec.has("rho_b", Transfer) else None,
+                source=(lambda: self._transfer) if spec.has("rho_b", Transfer) else None,
                 tolerance=tol, max_iterations=maxit,
             )  # fmt: skip
-            self.equations["rho_b"] = _SpectralEquation(self._rho_b, eq)
 
     def _build_fipy(self, spec: ContinuumSpec, solver: fvm.SolverConfig) -> None:
+        g = self.grid
+        rb_var = fvm.cell_field(g, "rho_B", self._rb)
+        c_var = fvm.cell_field(g, "c", self._cc)
+        tr_var = fvm.cell_field(g, "transfer", 0.0)
+
+        def sync() -> None:
+            fvm.set_values(rb_var, self._rb)
+            fvm.set_values(c_var, self._cc)
+            fvm.set_values(tr_var, self._transfer)
+
         c_diff = [t for t in spec.terms["c"] if isinstance(t, Diffusion)]
         if spec.terms["c"]:
-            self.equations["c"] = fvm.ImplicitEquation(
-                self._c,
+            eq = fvm.ImplicitEquation(
+                c_var,
                 diffusion=c_diff[0].coeff if c_diff else None,
-                sink=self.gamma * self._rho_b if self.gamma > 0 else None,
+                sink=self.gamma * rb_var if self.gamma > 0 else None,
                 solver=solver,
             )
+            self.equations["c"] = _FipyEquation(eq, sync)
         b_diff = [t for t in spec.terms["rho_b"] if isinstance(t, Diffusion)]
         has_transfer = spec.has("rho_b", Transfer)
         if spec.terms["rho_b"]:
             coeff = None
             if b_diff:
                 term = b_diff[0]
-                coeff = term.coeff if term.weight is None else term.coeff * self._c.faceValue
-            self.equations["rho_b"] = fvm.ImplicitEquation(
-                self._rho_b,
+                coeff = term.coeff if term.weight is None else term.coeff * c_var.faceValue
+            eq = fvm.ImplicitEquation(
+                rb_var,
                 diffusion=coeff,
-                source=self._transfer if has_transfer else None,
+                source=tr_var if has_transfer else None,
                 solver=solver,
             )
+            self.equations["rho_b"] = _FipyEquation(eq, sync)
 
     # ------------------------------------------------------------------ state
 
     @property
     def rho_b(self) -> np.ndarray:
         """Bacteria density, flat in FiPy order (a copy)."""
-        return fvm.values(self._rho_b)
+        return self._rb.copy()
 
     @property
     def c(self) -> np.ndarray:
         """Nutrient concentration, flat in FiPy order (a copy)."""
-        return fvm.values(self._c)
+        return self._cc.copy()
 
     @property
     def rng(self) -> np.random.Generator | None:
@@ -231,8 +235,10 @@ class ContinuumModel:
 
     def set_fields(self, rho_b: np.ndarray, c: np.ndarray) -> None:
         """Replace both fields (flat arrays in FiPy order)."""
-        fvm.set_values(self._rho_b, np.asarray(rho_b, dtype=float))
-        fvm.set_values(self._c, np.asarray(c, dtype=float))
+        rho_b, c = np.array(rho_b, dtype=float), np.array(c, dtype=float)
+        if rho_b.shape != (self.grid.n_cells,) or c.shape != rho_b.shape:
+            raise ValueError(f"fields must have shape ({self.grid.n_cells},)")
+        self._rb, self._cc = rho_b, c
 
     def checkpoint_arrays(self) -> dict[str, np.ndarray]:
         """The full state as plain arrays (no pickle): fields, time, step count, RNG state."""
@@ -270,31 +276,31 @@ class ContinuumModel:
 
     def step(self, dt: float) -> None:
         """Advance the fields by one step of length ``dt`` (order in the module docstring)."""
+        rb, cc = self._rb, self._cc
         if self._rng is not None:
-            rho_b, c = demographic_step(self.rho_b, self.c, self.noise_sigma, dt, self._rng)
-            self.set_fields(rho_b, c)
+            demographic_step(rb, cc, self.noise_sigma, dt, self._rng, out=(rb, cc))
 
-        rho_b_old = self.rho_b
         gain = None  # Δt·T, what the nutrient lost to the bacteria
         if "c" in self.equations:
-            c_old_total = self._c.value.sum()
-            c_new = self.equations["c"].solve(dt)
+            c_old_total = cc.sum()
+            c_new = self.equations["c"].solve(cc, dt)
             if self.gamma > 0:
-                weights = dt * self.gamma * rho_b_old
+                weights = (dt * self.gamma) * rb
                 fvm.restore_total(c_new, c_old_total, weights)
-                gain = weights * c_new
+                gain = weights
+                gain *= c_new
             else:
                 fvm.restore_total(c_new, c_old_total)
-            fvm.set_values(self._c, c_new)
+            self._cc = c_new
 
         if "rho_b" in self.equations:
-            target = rho_b_old.sum()
+            target = rb.sum()
             if gain is not None:
-                fvm.set_values(self._transfer, gain / dt)
+                np.divide(gain, dt, out=self._transfer)
                 target += gain.sum()
-            rho_b_new = self.equations["rho_b"].solve(dt)
-            fvm.restore_total(rho_b_new, target)
-            fvm.set_values(self._rho_b, rho_b_new)
+            rb_new = self.equations["rho_b"].solve(rb, dt)
+            fvm.restore_total(rb_new, target)
+            self._rb = rb_new
         self.t += dt
         self.steps += 1
 
