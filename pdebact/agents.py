@@ -43,6 +43,9 @@ from particles import raster
 from . import fvm, stepping
 from .scene import Scene
 
+#: whether `pdebact.spectral` solves doubly periodic grids (the agents' nutrient)
+SPECTRAL_PERIODIC = False
+
 #: stream indices of `Scene.rng_streams` (fixed, so a seed means the same run)
 STREAM_DIVISION, STREAM_INOCULUM = 1, 2
 
@@ -117,30 +120,53 @@ class AgentModel:
         streams = scene.rng_streams(3)
         self._rng = np.random.default_rng(streams[STREAM_DIVISION])
         self.cells = inoculum(scene, np.random.default_rng(streams[STREAM_INOCULUM]))
-        self._c = fvm.cell_field(self.grid, "c", float(scene.initial.C0))
-        self._sink = fvm.cell_field(self.grid, "uptake_rate", 0.0)
+        # the nutrient and the cells' uptake rate per unit area: flat numpy arrays (FiPy order)
+        self._cc = np.full(self.grid.n_cells, float(scene.initial.C0))
+        self._rate = np.zeros(self.grid.n_cells)
         self.t = 0.0
         self.steps = 0
         self.mechanics_substeps = 0
         self.max_overlap = 0.0
         self.linear_method = "cg" if scene.solver.method == "auto" else scene.solver.method
+        self.backend = "fipy"
         self.nutrient = None
         if spec.consumption is not None or spec.nutrient_diffusion is not None:
-            self.nutrient = fvm.ImplicitEquation(
-                self._c,
-                diffusion=spec.nutrient_diffusion["D"] if spec.nutrient_diffusion else None,
-                sink=self._sink if spec.consumption is not None else None,
-                solver=fvm.SolverConfig(
-                    scene.solver.tolerance, scene.solver.max_iterations, self.linear_method
-                ),
-            )
+            self.nutrient = self._nutrient_equation(scene, spec)
         self.consumed = 0.0  # total nutrient taken up so far (amount = concentration × area)
+
+    def _nutrient_equation(self, scene: Scene, spec: AgentSpec):
+        """The implicit nutrient step: spectral layer where it applies, FiPy otherwise."""
+        D = spec.nutrient_diffusion["D"] if spec.nutrient_diffusion else None
+        has_sink = spec.consumption is not None
+        tol, maxit = scene.solver.tolerance, scene.solver.max_iterations
+        if scene.solver.backend in ("auto", "spectral") and SPECTRAL_PERIODIC:
+            from .spectral import SpectralEquation
+
+            self.backend = "spectral"
+            return SpectralEquation(
+                self.grid, diffusion=D, sink=(lambda: self._rate) if has_sink else None,
+                tolerance=tol, max_iterations=maxit,
+            )  # fmt: skip
+        c_var = fvm.cell_field(self.grid, "c", self._cc)
+        rate_var = fvm.cell_field(self.grid, "uptake_rate", 0.0)
+        eq = fvm.ImplicitEquation(
+            c_var, diffusion=D, sink=rate_var if has_sink else None,
+            solver=fvm.SolverConfig(tol, maxit, self.linear_method),
+        )  # fmt: skip
+
+        def sync() -> None:
+            fvm.set_values(rate_var, self._rate)
+
+        from .continuum import _FipyEquation
+
+        return _FipyEquation(eq, sync)
 
     # ------------------------------------------------------------------ state
 
     @property
     def c(self) -> np.ndarray:
-        return fvm.values(self._c)
+        """Nutrient on the grid, flat in FiPy order (a copy)."""
+        return self._cc.copy()
 
     @property
     def rng(self) -> np.random.Generator:
@@ -199,7 +225,7 @@ class AgentModel:
             arrays["x"], arrays["y"], arrays["theta"], arrays["length"],
             ready=arrays["ready"], ids=arrays["id"], next_id=int(arrays["next_id"]),
         )  # fmt: skip
-        fvm.set_values(self._c, c)
+        self._cc = c.copy()
         self.t = float(arrays["t"])
         self.steps = int(arrays["steps"])
         self.consumed = float(arrays["consumed"])
@@ -227,13 +253,13 @@ class AgentModel:
                 c_i = particles.interpolate(c_old, st.x, st.y, g.nx, g.ny, g.Lx, g.Ly)
                 w = spec.consumption["k_c"] * self.areas() / (1.0 + np.maximum(c_i, 0.0))
                 rate = particles.deposit(st.x, st.y, w, g.nx, g.ny, g.Lx, g.Ly)
-                fvm.set_values(self._sink, rate)
+                self._rate = rate
                 weights = dt * rate
             elif spec.consumption is not None:
-                fvm.set_values(self._sink, 0.0)
-            c_new = self.nutrient.solve(dt)
+                self._rate = np.zeros(g.n_cells)
+            c_new = self.nutrient.solve(c_old, dt)
             fvm.restore_total(c_new, old_total, weights)
-            fvm.set_values(self._c, c_new)
+            self._cc = c_new
             if weights is not None:
                 self.consumed += float((weights * c_new).sum() * g.cell_volume)
         self.t += dt

@@ -33,6 +33,7 @@ class Grid:
     ny: int
     periodic_x: bool
     mesh: object
+    periodic_y: bool = False
 
     @property
     def dx(self) -> float:
@@ -71,7 +72,7 @@ def rectangle(
         mesh = fp.PeriodicGrid2DLeftRight(dx=dx, dy=dy, nx=nx, ny=ny)
     else:
         mesh = fp.Grid2D(dx=dx, dy=dy, nx=nx, ny=ny)  # a UniformGrid2D for scalar dx, dy
-    return Grid(float(Lx), float(Ly), int(nx), int(ny), bool(periodic_x), mesh)
+    return Grid(float(Lx), float(Ly), int(nx), int(ny), bool(periodic_x), mesh, bool(periodic_y))
 
 
 def cell_field(grid: Grid, name: str, value: np.ndarray | float) -> object:

@@ -220,7 +220,9 @@ VALUES = st.one_of(
 )
 
 
-@settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@settings(
+    max_examples=150, deadline=None, derandomize=True, suppress_health_check=[HealthCheck.too_slow]
+)
 @given(st.dictionaries(st.sampled_from(KEYS), VALUES, max_size=4))
 def test_random_scenes_are_run_or_refused_cleanly(overrides):
     try:

@@ -101,6 +101,9 @@ def _plot(out, rows) -> None:
             v = np.array([r["speed"] / r["v_star"] for r in rs])
             se = np.array([r["speed_se"] / r["v_star"] for r in rs])
             ax.errorbar(c0, v, yerr=np.nan_to_num(se), fmt=marker, label=f"{model} / v*")
+            if model == mf:
+                vb = np.array([r["v_bramson"] / r["v_star"] for r in rs])
+                ax.plot(c0, vb, "kx", label="v* less Bramson lag (same window)")
         ax.axhline(1.0, color="k", lw=0.8, label=f"mean field, v* ∝ {label}")
         ax.set_xscale("log")
         ax.set_xlabel("C0")
