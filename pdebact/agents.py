@@ -21,7 +21,8 @@ if its effect is in the scene:
 4. **nutrient** (``consumption`` and/or ``nutrient_diffusion``): each cell's uptake is linearised,
    :math:`k_c A_i f(c) \approx k_c A_i c/(1 + c_i)` with :math:`c_i` read at its new position, and
    deposited onto the grid with the same bilinear weights (`particles.deposit`), giving a sink rate
-   :math:`a(\bm x)` per unit area; then one implicit FiPy step
+   :math:`a(\bm x)` per unit area; then one implicit step (spectral layer, or FiPy with
+   ``solver.backend = "fipy"``)
    :math:`(c - c^{old})/\Delta t = D\nabla^2 c - a c` (c ≥ 0 for any step). The total is restored
    after the solve, so the nutrient lost equals :math:`\Delta t\sum V a c` to round-off and never
    increases.
@@ -44,7 +45,7 @@ from . import fvm, stepping
 from .scene import Scene
 
 #: whether `pdebact.spectral` solves doubly periodic grids (the agents' nutrient)
-SPECTRAL_PERIODIC = False
+SPECTRAL_PERIODIC = True
 
 #: stream indices of `Scene.rng_streams` (fixed, so a seed means the same run)
 STREAM_DIVISION, STREAM_INOCULUM = 1, 2

@@ -215,8 +215,9 @@ def vtk_fields(model, kind: str) -> dict[str, np.ndarray]:
 def _solver_description(model) -> str:
     if getattr(model, "backend", "fipy") == "spectral":
         return (
-            "pdebact.spectral: direct DCT/FFT-along-x + tridiagonal solves for constant "
-            "coefficients, preconditioned CG (criterion 'initial') otherwise"
+            "pdebact.spectral: direct DCT/FFT-along-x + tridiagonal solves (2D FFT when doubly "
+            "periodic) for constant coefficients, preconditioned CG (criterion 'initial', "
+            "round-off floor) otherwise"
         )
     return {
         "lu": "scipy SuperLU (FiPy LinearLUSolver)",

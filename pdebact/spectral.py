@@ -1,17 +1,20 @@
 r"""Fast implicit solves on uniform grids: the same discrete equations FiPy builds, without FiPy.
 
-On a uniform rectangular grid (`pdebact.fvm.rectangle`: no-flux walls, or periodic in x) FiPy turns
+On a uniform rectangular grid (`pdebact.fvm.rectangle`: no-flux walls, periodic in x, or periodic in
+both x and y) FiPy turns
 ``TransientTerm(f) == DiffusionTerm(Γ) - ImplicitSourceTerm(k) + s`` into the cell-volume multiple
 of the 5-point system
 
 .. math:: (1 + \Delta t\,k_P) f_P + \Delta t \sum_{faces} \frac{\Gamma_f}{h_f^2} (f_P - f_N)
           = f_P^{old} + \Delta t\,s_P ,
 
-with no flux through the walls, the periodic neighbour across the left/right sides for periodic-x,
-and a face coefficient :math:`\Gamma_f` that is a constant (linear diffusion) or
+with no flux through the walls, the periodic neighbour across the left/right sides for periodic-x
+(and across the top/bottom too on a doubly periodic grid, ``periodic_x and periodic_y``), and a
+face coefficient :math:`\Gamma_f` that is a constant (linear diffusion) or
 :math:`D\,(w_P + w_N)/2` (FiPy's ``faceValue`` is the arithmetic mean of the two cells; nonlinear
 diffusion ``D * max(c, 0).faceValue``). This was checked against FiPy 4.0.3's assembled matrix
-(``eq.matrix``) to round-off, including dx ≠ dy, periodic-x and nx = 1. `SpectralEquation` solves
+(``eq.matrix``) to round-off, including dx ≠ dy, periodic-x and nx = 1; the doubly periodic case
+against a step on ``fipy.PeriodicGrid2D`` (tests). `SpectralEquation` solves
 that system; the matrix is symmetric positive definite (an M-matrix).
 
 How each case is solved (``SpectralEquation.last_method`` names the one used):
@@ -25,8 +28,12 @@ How each case is solved (``SpectralEquation.last_method`` names the one used):
                  modes). With ``transform="dct"`` the 2D operator is diagonalised by a DCT-II in
                  both directions (FFT in x + DCT-II in y for periodic-x); eigenvalues
                  :math:`4\sin^2(\pi m/2n)/h^2` (Neumann), :math:`4\sin^2(\pi m/n)/h^2` (periodic).
+                 A doubly periodic grid is always diagonalised by a 2D real FFT (both transforms;
+                 "lines" would need cyclic tridiagonal systems): exact, and it conserves Σf to
+                 round-off, but with absolute rather than componentwise accuracy (see below).
+                 ``periodic_y`` without ``periodic_x`` raises NotImplementedError.
 ``"tridiagonal"`` nx = 1 with variable coefficients: the system is tridiagonal, solved directly
-                 by LAPACK ``dptsv`` (no iteration).
+                 by LAPACK ``dptsv`` (no iteration); not for periodic-y (cyclic: PCG is used).
 ``"pcg"``        variable sink and/or variable Γ: conjugate gradients on the SPD system with a
                  matrix-free, vectorised 5-point operator. Initial guess f_old and the stopping
                  rule ``||r|| <= tolerance * ||r0||`` are those of FiPy's CG with
@@ -64,7 +71,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 import scipy.fft as sfft
-from scipy.linalg import blas, lapack
+from scipy.linalg import lapack
 
 if TYPE_CHECKING:  # the grid type only; importing fvm would import FiPy
     from .fvm import Grid
@@ -77,6 +84,22 @@ _PRECONDITIONERS = ("auto", "jacobi", "spectral", "blend")
 # + 20 ns per row and mode) instead of the row-by-row vectorised Thomas sweep (≈ 2 µs per row):
 # measured crossover ≈ 70 modes for ny = 256 ... 4096 on this machine.
 _COLUMN_MODES = 64
+
+
+# The PCG's vector operations avoid BLAS (np.dot, scipy.linalg.blas): numpy and scipy each load
+# their own multithreaded OpenBLAS, whose worker threads spin after every call; alternating the
+# two pools (np.dot, then daxpy), or a spinning pool and numpy's ufuncs, on a loaded 2-core
+# machine made one dot + axpy pair at 80 000 cells take 8 ms instead of 35 µs (one PCG solve at
+# 200 x 400: 1.5 µs/cell instead of 0.07). einsum and ufuncs run in this thread only.
+def _dot(a: np.ndarray, b: np.ndarray) -> float:
+    """Σ a·b without BLAS."""
+    return float(np.einsum("i,i", a, b))
+
+
+def _axpy(alpha: float, x: np.ndarray, y: np.ndarray, tmp: np.ndarray) -> None:
+    """y += alpha·x in place (``tmp``: work array of the same size)."""
+    np.multiply(x, alpha, out=tmp)
+    y += tmp
 
 
 def _laplacian_eigenvalues(n: int, h: float, periodic: bool) -> np.ndarray:
@@ -100,7 +123,8 @@ class ConstantSolver:
     r"""Exact solve of :math:`(a + G(L_x + L_y)) f = b` on a uniform grid, for scalars a > 0, G ≥ 0.
 
     :math:`L_x, L_y` are the positive 5-point second differences (no-flux walls; periodic in x with
-    ``grid.periodic_x``). Arrays are 2D ``(ny, nx)`` views of FiPy's flat cell order.
+    ``grid.periodic_x``, and in y too with ``grid.periodic_y``: then a 2D real FFT is used).
+    Arrays are 2D ``(ny, nx)`` views of FiPy's flat cell order.
     `prepare` caches the factorisation (or eigenvalue reciprocals) for one ``(a, G)``.
     """
 
@@ -110,12 +134,19 @@ class ConstantSolver:
         self.nx, self.ny = int(grid.nx), int(grid.ny)
         self.dx, self.dy = float(grid.dx), float(grid.dy)
         self.periodic = bool(grid.periodic_x)
+        self.periodic_y = bool(getattr(grid, "periodic_y", False))  # older Grid objects: False
+        if self.periodic_y and not self.periodic:
+            raise NotImplementedError("periodic_y without periodic_x is not supported (spectral)")
         self.transform = transform
         self.workers = int(workers)
         self.lam_x = _laplacian_eigenvalues(self.nx, self.dx, self.periodic)
-        self.lam_y = _laplacian_eigenvalues(self.ny, self.dy, False)
+        if self.periodic_y:  # all fft modes m = 0 .. ny-1 along y (the complex axis of rfft2)
+            self.lam_y = 4.0 * np.sin(np.pi * np.arange(self.ny) / self.ny) ** 2 / self.dy**2
+        else:
+            self.lam_y = _laplacian_eigenvalues(self.ny, self.dy, False)
         self.n_modes = self.lam_x.size  # x modes (complex ones for periodic-x)
-        self.columns = transform == "lines" and self.n_modes <= _COLUMN_MODES
+        self.fft2 = self.periodic_y  # doubly periodic: 2D real FFT whatever the transform
+        self.columns = transform == "lines" and self.n_modes <= _COLUMN_MODES and not self.fft2
         self._counts = _neighbour_counts(self.ny)
         self._key: tuple[float, float] | None = None
         self._inv: np.ndarray | None = None  # dct: 1/eigenvalue; lines (rows): 1/pivot
@@ -138,7 +169,7 @@ class ConstantSolver:
         if key == self._key:
             return
         self._key = key
-        if self.transform == "dct":
+        if self.transform == "dct" or self.fft2:
             inv = np.add.outer(G * self.lam_y, a + G * self.lam_x)
             np.reciprocal(inv, out=inv)
             self._inv = inv
@@ -174,9 +205,19 @@ class ConstantSolver:
             out = b.copy()
         elif out is not b:
             np.copyto(out, b)
+        if self.fft2:
+            return self._solve_fft2(out)
         if self.transform == "dct":
             return self._solve_dct(out)
         return self._solve_lines(out)
+
+    def _solve_fft2(self, x: np.ndarray) -> np.ndarray:
+        """Doubly periodic: rfft along x, fft along y, divide by the eigenvalues, invert."""
+        w = self.workers
+        y = sfft.rfft2(x, workers=w)
+        y *= self._inv
+        x[...] = sfft.irfft2(y, s=x.shape, overwrite_x=True, workers=w)
+        return x
 
     def _solve_dct(self, x: np.ndarray) -> np.ndarray:
         w = self.workers
@@ -265,7 +306,8 @@ class SpectralEquation:
     Parameters
     ----------
     grid : `pdebact.fvm.Grid`
-        Uniform rectangle (``Lx, Ly, nx, ny, periodic_x, dx, dy``); no-flux walls, or periodic in x.
+        Uniform rectangle (``Lx, Ly, nx, ny, periodic_x, dx, dy``, optional ``periodic_y``): no-flux
+        walls, periodic in x, or doubly periodic (``periodic_x and periodic_y``).
     diffusion : float or None
         The constant D. ``None`` (or 0): no diffusion term, the step is the diagonal solve
         ``(f_old + dt s)/(1 + dt k)``.
@@ -282,7 +324,8 @@ class SpectralEquation:
         `RuntimeError` is raised when the limit is reached. Direct paths ignore them.
     transform : {"lines", "dct"}, keyword only
         Exact constant-coefficient solve: x transform + tridiagonal elimination in y (default;
-        faster, and componentwise accurate along y), or the 2D DCT/FFT diagonalisation.
+        faster, and componentwise accurate along y), or the 2D DCT/FFT diagonalisation. A doubly
+        periodic grid uses the 2D real FFT with either.
     workers : int, keyword only
         Threads for scipy.fft (1: the machine is shared).
     preconditioner : {"auto", "spectral", "blend", "jacobi"}, keyword only
@@ -331,6 +374,7 @@ class SpectralEquation:
         self.n = self.nx * self.ny
         self.dx, self.dy = float(grid.dx), float(grid.dy)
         self.periodic = bool(grid.periodic_x)
+        self.periodic_y = bool(getattr(grid, "periodic_y", False))  # older Grid objects: False
         self.diffusion = None if diffusion is None else float(diffusion)
         self.weight = weight
         self.sink = sink
@@ -372,7 +416,7 @@ class SpectralEquation:
         if isinstance(s, float):
             b += dt * s
         elif s is not None:
-            blas.daxpy(s, b, a=dt)  # in place
+            b += dt * s
         if not np.any(f_old) and (s is None or not np.any(s)):
             self.last_method = "zero"
             return b  # zeros (FiPy's relative criterion would divide 0 by 0)
@@ -407,7 +451,7 @@ class SpectralEquation:
             diag = np.multiply(k, dt, out=self._buf("diag", (self.n,)))
             diag += 1.0
         cx, cy = self._face_coefficients(D, w, dt)
-        if self.nx == 1:
+        if self.nx == 1 and not self.periodic_y:
             self.last_method = "tridiagonal"
             return self._solve_column(b, diag, cy)
         self.last_method = "pcg"
@@ -416,7 +460,11 @@ class SpectralEquation:
     # ------------------------------------------------------------------ operator
 
     def _face_coefficients(self, D: float, w: np.ndarray | None, dt: float):
-        """dt·Γ_f/h² on the x faces (ny, nx-1 or nx periodic) and y faces (ny-1, nx), or scalars."""
+        """dt·Γ_f/h² on the x faces (ny, nx-1 | nx) and the y faces (ny-1 | ny, nx), or scalars.
+
+        In the periodic case the last face column (row) is the wrap-around face between the last
+        and the first cell.
+        """
         sx, sy = dt * D / self.dx**2, dt * D / self.dy**2
         if w is None:
             return sx, sy
@@ -427,8 +475,11 @@ class SpectralEquation:
         if self.periodic:
             np.add(W[:, 0], W[:, -1], out=cx[:, -1])
         cx *= 0.5 * sx
-        cy = self._buf("cy", (self.ny - 1, self.nx))
-        np.add(W[1:], W[:-1], out=cy)
+        nfy = self.ny if self.periodic_y else self.ny - 1
+        cy = self._buf("cy", (nfy, self.nx))
+        np.add(W[1:], W[:-1], out=cy[: self.ny - 1])
+        if self.periodic_y:
+            np.add(W[0], W[-1], out=cy[-1])
         cy *= 0.5 * sy
         return cx, cy
 
@@ -465,7 +516,7 @@ class SpectralEquation:
         """The operator's and the PCG's work arrays."""
         ny, nx = self.ny, self.nx
         self._buf("fx", (ny, nx if self.periodic else nx - 1))
-        self._buf("fy", (ny - 1, nx))
+        self._buf("fy", (ny if self.periodic_y else ny - 1, nx))
         for name in ("r", "z", "p", "q"):
             self._buf(name, (self.n,))
         return self._work
@@ -489,10 +540,15 @@ class SpectralEquation:
                 O[:, 0] += fx[:, -1]
         if ny > 1:
             fy = work["fy"]
-            np.subtract(F[1:], F[:-1], out=fy)
+            np.subtract(F[1:], F[:-1], out=fy[: ny - 1])  # f_N − f_P on interior faces
+            if self.periodic_y:
+                np.subtract(F[0], F[-1], out=fy[-1])
             fy *= cy
-            O[:-1] -= fy
-            O[1:] += fy
+            O[:-1] -= fy[: ny - 1]
+            O[1:] += fy[: ny - 1]
+            if self.periodic_y:
+                O[-1] -= fy[-1]
+                O[0] += fy[-1]
 
     # ------------------------------------------------------------------ solvers
 
@@ -523,9 +579,12 @@ class SpectralEquation:
                 sig[:, -1] += CX[:, -1]
                 sig[:, 0] += CX[:, -1]
         if ny > 1:
-            CY = np.broadcast_to(cy, (ny - 1, nx))
-            sig[:-1] += CY
-            sig[1:] += CY
+            CY = np.broadcast_to(cy, (ny if self.periodic_y else ny - 1, nx))
+            sig[:-1] += CY[: ny - 1]
+            sig[1:] += CY[: ny - 1]
+            if self.periodic_y:
+                sig[-1] += CY[-1]
+                sig[0] += CY[-1]
         return sig
 
     def _setup_preconditioner(self, diag, cx, cy) -> tuple[str, dict]:
@@ -548,7 +607,8 @@ class SpectralEquation:
         kind = self.preconditioner
         if np.isscalar(cx):
             nfx = 0 if self.nx == 1 else (2 if self.periodic or self.nx > 2 else 1)
-            sig_max = float(cx) * nfx + float(cy) * min(2, self.ny - 1)
+            nfy = 2 if self.periodic_y and self.ny > 1 else min(2, self.ny - 1)
+            sig_max = float(cx) * nfx + float(cy) * nfy
             sig = None
         else:
             sig = self._diffusion_diagonal(cx, cy).reshape(-1)
@@ -621,6 +681,23 @@ class SpectralEquation:
         np.multiply(r, data["inv_d"], out=tmp)
         z += tmp
 
+    @staticmethod
+    def _roundoff_floor(x, b, diag, cx, cy) -> float:
+        """The residual that round-off alone leaves when b − A x is evaluated at x.
+
+        Each entry of b − A x carries an error of about ε (|b| + |A||x|); with the row sums of |A|
+        bounded by max(diag) + 4 max(c) it is at most ε (‖b‖ + (max diag + 4 max c)‖x‖) in the
+        2-norm. Asking CG for less (the "initial" criterion when r0 is already tiny, e.g. with a
+        huge D·dt/dx²) cannot succeed; 64 × that bound is accepted as converged instead.
+        """
+
+        def top(v) -> float:
+            return 0.0 if v is None else float(np.max(v))
+
+        scale = top(diag) + 4.0 * (top(cx) + top(cy))
+        eps = np.finfo(float).eps
+        return 64.0 * eps * (math.sqrt(_dot(b, b)) + scale * math.sqrt(_dot(x, x)))
+
     def _pcg(self, x0, b, diag, cx, cy) -> np.ndarray:
         """Preconditioned CG from x0 = f_old until ||r|| <= tolerance·||r0|| (FiPy's "initial").
 
@@ -632,16 +709,17 @@ class SpectralEquation:
         """
         work = self._buffers()
         r, z, p, q = work["r"], work["z"], work["p"], work["q"]
+        t = self._buf("axpy", (self.n,))
         x = x0.copy()
         self._apply(x, q, diag, cx, cy, work)
         np.subtract(b, q, out=r)
-        rnorm0 = float(np.sqrt(np.dot(r, r)))
+        rnorm0 = math.sqrt(_dot(r, r))
         if rnorm0 == 0.0:
             return x
         kind, data = self._setup_preconditioner(diag, cx, cy)
         e = data.get("e")
         w = None if e is None else self._buf("w", (self.n,))  # P p in the split form
-        target = self.tolerance * rnorm0
+        target = max(self.tolerance * rnorm0, self._roundoff_floor(x, b, diag, cx, cy))
         restart = True
         it = 0
         while it < self.max_iterations:
@@ -651,33 +729,33 @@ class SpectralEquation:
                 np.copyto(p, z)
                 if w is not None:
                     np.copyto(w, r)
-                rz = float(np.dot(r, z))
+                rz = _dot(r, z)
                 restart = False
             if w is None:
                 self._apply(p, q, diag, cx, cy, work)
             else:
                 np.multiply(e, p, out=q)
                 q += w
-            alpha = rz / float(np.dot(p, q))
-            blas.daxpy(p, x, a=alpha)  # x += alpha p (in place)
-            blas.daxpy(q, r, a=-alpha)  # r -= alpha q
-            if float(np.sqrt(np.dot(r, r))) <= target:
+            alpha = rz / _dot(p, q)
+            _axpy(alpha, p, x, t)  # x += alpha p
+            _axpy(-alpha, q, r, t)  # r -= alpha q
+            if math.sqrt(_dot(r, r)) <= target:
                 if w is None:
                     break
                 self._apply(x, q, diag, cx, cy, work)  # the true residual
                 np.subtract(b, q, out=r)
-                if float(np.sqrt(np.dot(r, r))) <= target:
+                if math.sqrt(_dot(r, r)) <= target:
                     break
                 restart = True
                 continue
             self._precondition(kind, data, r, z)
-            rz_new = float(np.dot(r, z))
+            rz_new = _dot(r, z)
             beta = rz_new / rz
-            blas.daxpy(p, z, a=beta)  # z += beta p, then z is the new direction
+            _axpy(beta, p, z, t)  # z += beta p, then z is the new direction
             p, z = z, p
             if w is not None:  # P p_new = r + beta P p
-                blas.dscal(beta, w)
-                blas.daxpy(r, w)
+                w *= beta
+                w += r
             rz = rz_new
         else:
             self.iterations += it
@@ -685,7 +763,7 @@ class SpectralEquation:
             raise RuntimeError(
                 f"spectral PCG did not reach tolerance {self.tolerance:g} in "
                 f"{self.max_iterations} iterations (residual "
-                f"{np.sqrt(np.dot(r, r)) / rnorm0:.3g} of the initial)"
+                f"{math.sqrt(_dot(r, r)) / rnorm0:.3g} of the initial)"
             )
         self.iterations += it
         self.last_iterations = it

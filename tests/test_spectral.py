@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import types
 import warnings
 
 import numpy as np
@@ -55,13 +56,27 @@ def rel(a, b):
 # dx != dy everywhere; with "lines", nx = 12 (and periodic nx = 80: 41 modes) solve the y systems
 # per mode with LAPACK, Neumann nx = 80 by the row-by-row vectorised Thomas sweep; nx = 1 strips
 GRIDS = [(1.2, 2.0, 12, 16), (8.0, 1.0, 80, 8), (0.25, 3.0, 1, 24)]
+# doubly periodic (the agents' nutrient): non-square 20 x 12 with dx != dy, and the same as above
+DOUBLY = [(10.0, 4.2, 20, 12)] + GRIDS
 
 
-@pytest.fixture(scope="module", params=GRIDS + [(g, "periodic") for g in GRIDS[:2]], ids=str)
+def doubly_periodic(Lx, Ly, nx, ny):
+    """A doubly periodic grid on a `fipy.PeriodicGrid2D` built here (not by `fvm.rectangle`)."""
+    mesh = fp.PeriodicGrid2D(dx=Lx / nx, dy=Ly / ny, nx=nx, ny=ny)
+    return fvm.Grid(float(Lx), float(Ly), nx, ny, True, mesh, True)
+
+
+@pytest.fixture(
+    scope="module",
+    params=GRIDS + [(g, "periodic") for g in GRIDS[:2]] + [(g, "doubly-periodic") for g in DOUBLY],
+    ids=str,
+)
 def grid(request):
     p = request.param
     if p[-1] == "periodic":
         return fvm.rectangle(*p[0], periodic_x=True)
+    if p[-1] == "doubly-periodic":
+        return doubly_periodic(*p[0])
     return fvm.rectangle(*p)
 
 
@@ -92,7 +107,7 @@ def check_against_fipy(grid, eq, F, ref, tol):
     """The PCG answer is within the tolerance (relative to the step's change) of FiPy's LU."""
     new = eq.solve(F["f"], DT)
     change = np.max(np.abs(ref - F["f"]))
-    if grid.nx == 1:
+    if grid.nx == 1 and not grid.periodic_y:
         assert eq.last_method == "tridiagonal"
         assert rel(new, ref) < 1e-12
     else:
@@ -257,6 +272,129 @@ def test_pcg_mass_defect_within_tolerance(pc):
     assert abs(new.sum() - total) <= (1e-11 if pc == "spectral" else tol) * total
 
 
+# ---------------------------------------------------------------- doubly periodic grids
+# (the FiPy comparisons run on them through the `grid` fixture: constant D, constant and variable
+# sink with k = 0 in most cells, nonlinear Γ)
+
+
+def test_doubly_periodic_sink_zero_in_most_cells_equals_fipy():
+    """The agents' case: k > 0 on ~10 % of the cells only, 20 x 12, dx != dy."""
+    grid = doubly_periodic(10.0, 4.2, 20, 12)
+    rng = np.random.default_rng(5)
+    f = 1.0 + rng.random(grid.n_cells)
+    k = np.where(rng.random(grid.n_cells) < 0.1, 10.0 * rng.random(grid.n_cells), 0.0)
+    assert np.mean(k == 0) > 0.8
+    ref = fipy_step(grid, f, DT, 0.7, sink=k)
+    for pc in ("auto", "spectral", "jacobi"):
+        tol = 1e-12
+        eq = SpectralEquation(grid, 0.7, sink=lambda: k, tolerance=tol, preconditioner=pc)
+        new = eq.solve(f, DT)
+        assert eq.last_method == "pcg"
+        assert np.max(np.abs(new - ref)) < 100 * tol * np.max(np.abs(ref - f))
+
+
+@pytest.mark.parametrize("transform", ["lines", "dct"])
+@pytest.mark.parametrize("shape", [(64, 48), (5, 40), (1, 50), (40, 1), (2, 3)])
+def test_doubly_periodic_direct_inverts_the_operator(transform, shape):
+    nx, ny = shape
+    grid = fvm.rectangle(nx * 0.1, ny * 0.07, nx, ny, periodic_x=True, periodic_y=True)
+    rng = np.random.default_rng(6)
+    f = rng.random(grid.n_cells)
+    s = rng.random(grid.n_cells)
+    for D, sink in [(0.3, None), (2.0, 0.7)]:
+        eq = SpectralEquation(
+            grid,
+            D,
+            sink=None if sink is None else (lambda k=sink: k),
+            source=lambda: s,
+            transform=transform,
+        )
+        new = eq.solve(f, 0.2)
+        assert eq.last_method == "direct"
+        assert rel(eq.apply(new, 0.2), f + 0.2 * s) < 1e-12
+
+
+def test_doubly_periodic_operator_wraps():
+    """`apply` couples the first and last rows and columns (a constant field is in the kernel)."""
+    grid = fvm.rectangle(2.0, 3.0, 4, 6, periodic_x=True, periodic_y=True)
+    eq = SpectralEquation(grid, 1.0)
+    np.testing.assert_allclose(eq.apply(np.ones(24), 0.5), 1.0, rtol=0, atol=1e-15)
+    f = np.zeros(24)
+    f[0] = 1.0  # cell (i, j) = (0, 0): neighbours (1, 0), (3, 0), (0, 1), (0, 5)
+    out = eq.apply(f, 0.5).reshape(6, 4)
+    sx, sy = 0.5 / 0.5**2, 0.5 / 0.5**2
+    assert out[0, 0] == pytest.approx(1 + 2 * sx + 2 * sy)
+    for j, i, c in [(0, 1, sx), (0, 3, sx), (1, 0, sy), (5, 0, sy)]:
+        assert out[j, i] == pytest.approx(-c)
+    assert np.count_nonzero(out) == 5
+
+
+@pytest.mark.parametrize("transform", ["lines", "dct"])
+def test_doubly_periodic_mass_conserved_to_round_off(transform):
+    grid = fvm.rectangle(6.4, 4.8, 64, 48, periodic_x=True, periodic_y=True)
+    y = np.repeat(grid.y_centres(), grid.nx)
+    f = np.exp(-3.0 * (y - 1.0) ** 2) * (1.0 + 0.5 * np.random.default_rng(4).random(grid.n_cells))
+    eq = SpectralEquation(grid, 1.0, transform=transform)
+    total = f.sum()
+    for _ in range(20):
+        f = eq.solve(f, 0.5)
+    assert eq.last_method == "direct"
+    assert abs(f.sum() - total) <= 1e-13 * total
+
+
+def agent_sink(nx=200, ny=400, seed=0):
+    """A sink like the agents': k = 6 A/(dx dy)/(1 + c), A the covered area (≤ ~1.8 µm² per
+    1 µm² cell) on a wavy band of cells, c ≈ 0 there: k up to ~10, 0 in ~95 % of the box."""
+    grid = fvm.rectangle(float(nx), float(ny), nx, ny, periodic_x=True, periodic_y=True)
+    rng = np.random.default_rng(seed)
+    X, Y = np.tile(grid.x_centres(), ny), np.repeat(grid.y_centres(), nx)
+    band = np.abs(Y - ny / 2 - 5.0 * np.sin(2 * np.pi * X / nx)) < 10.0
+    A = np.where(band, rng.uniform(0.5, 1.8, grid.n_cells), 0.0)
+    c = np.where(band, 0.05, 1.0) * (1.0 + 0.1 * rng.random(grid.n_cells))
+    return grid, 6.0 * A / (grid.dx * grid.dy) / (1.0 + c), c
+
+
+@pytest.mark.parametrize("pc", ["auto", "spectral"])
+def test_pcg_iterations_agent_nutrient(pc):
+    """The agents' nutrient at 200 x 400 (1 µm cells), D = 1, dt = 0.01: few PCG iterations."""
+    grid, k, c = agent_sink()
+    assert 8.0 < k.max() < 12.0 and np.mean(k == 0) > 0.9
+    eq = SpectralEquation(grid, 1.0, sink=lambda: k, tolerance=1e-10, preconditioner=pc)
+    new = eq.solve(c, 0.01)
+    assert eq.last_method == "pcg" and eq.last_preconditioner == ("jacobi" if pc == "auto" else pc)
+    assert eq.last_iterations <= 10  # measured 6 (auto: Jacobi, D dt/dx² = 0.01) and 7 (spectral)
+    assert rel(eq.apply(new, 0.01), c) < 1e-9
+
+
+def test_pcg_iterations_agent_nutrient_long_step():
+    """The same sink with dt = 1 (D dt/dx² = 1, dt k_max ≈ 10; "auto" takes "spectral").
+
+    The count grows with dt k_max, the κ ≈ 1 + dt k_max that no constant-coefficient
+    preconditioner removes (measured at 200 x 400: dt = 0.01, 0.1, 1, 10 → 6, 12, 31, 88
+    iterations; Jacobi 6, 12, 33, 98, at about half the cost per iteration).
+    """
+    grid, k, c = agent_sink(100, 200)
+    eq = SpectralEquation(grid, 1.0, sink=lambda: k, tolerance=1e-10)
+    eq.solve(c, 1.0)
+    assert eq.last_preconditioner == "spectral"
+    assert eq.last_iterations <= 45  # measured 31
+
+
+def test_periodic_y_flag():
+    """Old Grid objects without ``periodic_y`` still work; periodic-y alone is not supported."""
+    new = fvm.rectangle(2.0, 3.0, 8, 12, periodic_x=True)
+    old = types.SimpleNamespace(
+        Lx=2.0, Ly=3.0, nx=8, ny=12, dx=0.25, dy=0.25, periodic_x=True, n_cells=96
+    )
+    f = np.random.default_rng(7).random(96)
+    np.testing.assert_array_equal(
+        SpectralEquation(old, 0.5).solve(f, 0.1), SpectralEquation(new, 0.5).solve(f, 0.1)
+    )
+    with pytest.raises(NotImplementedError, match="periodic_y without periodic_x") as info:
+        SpectralEquation(fvm.rectangle(2.0, 3.0, 8, 12, periodic_y=True), 0.5)
+    assert "\n" not in str(info.value)
+
+
 # ---------------------------------------------------------------- PCG regression checks
 
 
@@ -326,3 +464,21 @@ def test_lines_keep_relative_accuracy_ahead_of_a_front():
     assert np.max(np.abs(lines - ref)[ahead] / ref[ahead]) < 1e-13
     assert np.all(lines > 0)
     assert np.max(np.abs(dct - ref)[ahead] / ref[ahead]) > 1.0  # documents the limitation
+
+
+def test_pcg_accepts_the_roundoff_floor_for_huge_diffusion():
+    """Regression (found by hypothesis): D·dt/dx² ≈ 9000 left CG at 1.03e-10 of r0, forever."""
+    import pdebact
+
+    sc = pdebact.scene_from_dict({
+        "scene": {"kind": "continuum", "t_end": 0.2, "dt": 0.05},
+        "domain": {"Lx": 1.0, "Ly": 1.0, "nx": 8, "ny": 8},
+        "initial": {"C0": 1.0, "b": 0.3},
+        "effects": {"growth": {"gamma": 1.0}, "bacteria_diffusion": {"D_B": 1e-3},
+                    "nutrient_diffusion": {"D": 2891.0}},
+        "solver": {"backend": "spectral"},
+    })  # fmt: skip
+    r = pdebact.run(sc)
+    mt = r.observables["mass_total"]
+    assert np.all(np.abs(mt - mt[0]) <= 1e-12 * mt[0])
+    assert r.model.equations["c"].iterations < 200 * r.model.steps
