@@ -152,6 +152,16 @@ def choose_dt(vx, vy, omega, length, lam, params: CellParams, t_remaining: float
     return dt
 
 
+@numba.njit(cache=True, inline="always")
+def _wrap(v, L):
+    """Map a coordinate into [0, L) (a value that rounds to L maps to 0)."""
+    if v < 0.0 or v >= L:
+        v -= L * np.floor(v / L)
+        if v >= L:
+            v = 0.0
+    return v
+
+
 @numba.njit(cache=True)
 def _rebuild(wx, wy, wth, ux, uy, half, ileff, perm, tmp, itmp, Lx, Ly, cutoff, d0, skin, pi, pj):
     """Sort the working arrays by bin (memory locality) and build the Verlet list on them."""
@@ -203,18 +213,8 @@ def _relax_kernel(
     ath = np.zeros(n)
     lmax = 0.0
     for i in range(n):
-        xi = x[i]
-        yi = y[i]
-        if xi < 0.0 or xi >= Lx:
-            xi -= Lx * np.floor(xi / Lx)
-            if xi >= Lx:
-                xi = 0.0
-        if yi < 0.0 or yi >= Ly:
-            yi -= Ly * np.floor(yi / Ly)
-            if yi >= Ly:
-                yi = 0.0
-        wx[i] = xi
-        wy[i] = yi
+        wx[i] = _wrap(x[i], Lx)
+        wy[i] = _wrap(y[i], Ly)
         wth[i] = theta[i]
         ux[i] = np.cos(theta[i])
         uy[i] = np.sin(theta[i])
@@ -303,18 +303,8 @@ def _relax_kernel(
             if vx != 0.0 or vy != 0.0 or w != 0.0:
                 ddx = vx * dt
                 ddy = vy * dt
-                xi = wx[i] + ddx
-                yi = wy[i] + ddy
-                if xi < 0.0 or xi >= Lx:
-                    xi -= Lx * np.floor(xi / Lx)
-                    if xi >= Lx:
-                        xi = 0.0
-                if yi < 0.0 or yi >= Ly:
-                    yi -= Ly * np.floor(yi / Ly)
-                    if yi >= Ly:
-                        yi = 0.0
-                wx[i] = xi
-                wy[i] = yi
+                wx[i] = _wrap(wx[i] + ddx, Lx)
+                wy[i] = _wrap(wy[i] + ddy, Ly)
                 if w != 0.0:
                     dth = w * dt
                     th = wth[i] + dth

@@ -46,6 +46,25 @@ def strip_scene(
     })  # fmt: skip
 
 
+PAPER = {"D_B": 5e-4, "D": 0.1, "gamma": 1.0, "mu": 0.05}
+
+
+def paper_scene(C0: float, nonlinear: bool, L: float, n: int, t_end: float, seed: int):
+    """sNB / sNBNL with the paper's parameters on an L × L plate of n² cells, 40 samples."""
+    return pdebact.scene_from_dict({
+        "scene": {"kind": "continuum", "t_end": t_end, "dt": 0.05, "seed": seed},
+        "domain": {"Lx": L, "Ly": L, "nx": n, "ny": n},
+        "initial": {"C0": C0, "a": 20.0, "b": 0.15 * L},
+        "effects": {
+            "nutrient_diffusion": {"D": PAPER["D"]},
+            "bacteria_diffusion": {"D_B": PAPER["D_B"], "nonlinear": nonlinear},
+            "growth": {"gamma": PAPER["gamma"]},
+            "noise": {"mu": PAPER["mu"]},
+        },
+        "output": {"every": t_end / 40, "png": False},
+    })  # fmt: skip
+
+
 def parser(description: str) -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(description=description)
     size = p.add_mutually_exclusive_group()

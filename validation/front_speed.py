@@ -17,9 +17,7 @@ import numpy as np
 import pdebact
 from pdebact import theory
 
-from .common import out_dir, parser, strip_scene, write_csv
-
-PAPER = {"D_B": 5e-4, "D": 0.1, "gamma": 1.0, "mu": 0.05}
+from .common import PAPER, out_dir, paper_scene, parser, strip_scene, write_csv
 
 
 def mean_field(C0s, nonlinear: bool, quick: bool) -> list[dict]:
@@ -52,18 +50,7 @@ def stochastic(C0s, nonlinear: bool, quick: bool, seeds: int) -> list[dict]:
         t_end = min(0.6 * L / v_star, 80.0 if quick else 400.0)
         speeds = []
         for s in range(seeds):
-            sc = pdebact.scene_from_dict({
-                "scene": {"kind": "continuum", "t_end": t_end, "dt": 0.05, "seed": 100 + s},
-                "domain": {"Lx": L, "Ly": L, "nx": n, "ny": n},
-                "initial": {"C0": C0, "a": 20.0, "b": 0.15 * L},
-                "effects": {
-                    "nutrient_diffusion": {"D": PAPER["D"]},
-                    "bacteria_diffusion": {"D_B": PAPER["D_B"], "nonlinear": nonlinear},
-                    "growth": {"gamma": PAPER["gamma"]},
-                    "noise": {"mu": PAPER["mu"]},
-                },
-                "output": {"every": t_end / 40, "png": False},
-            })  # fmt: skip
+            sc = paper_scene(C0, nonlinear, L, n, t_end, seed=100 + s)
             o = pdebact.run(sc).observables
             speeds.append(theory.fit_speed(o["t"], o["front_position"], t_end / 2, t_end))
         sp = np.array(speeds)

@@ -15,25 +15,11 @@ import numpy as np
 
 import pdebact
 
-from .common import out_dir, parser, write_csv
-
-PAPER = {"D_B": 5e-4, "D": 0.1, "gamma": 1.0, "mu": 0.05}
+from .common import out_dir, paper_scene, parser, write_csv
 
 
 def member(C0: float, nonlinear: bool, L: float, n: int, t_end: float, seed: int):
-    sc = pdebact.scene_from_dict({
-        "scene": {"kind": "continuum", "t_end": t_end, "dt": 0.05, "seed": seed},
-        "domain": {"Lx": L, "Ly": L, "nx": n, "ny": n},
-        "initial": {"C0": C0, "a": 20.0, "b": 0.15 * L},
-        "effects": {
-            "nutrient_diffusion": {"D": PAPER["D"]},
-            "bacteria_diffusion": {"D_B": PAPER["D_B"], "nonlinear": nonlinear},
-            "growth": {"gamma": PAPER["gamma"]},
-            "noise": {"mu": PAPER["mu"]},
-        },
-        "output": {"every": t_end / 40, "png": False},
-    })  # fmt: skip
-    return pdebact.run(sc).observables
+    return pdebact.run(paper_scene(C0, nonlinear, L, n, t_end, seed)).observables
 
 
 def growth_exponent(t: np.ndarray, sigma: np.ndarray, t1: float) -> float:
