@@ -1,0 +1,43 @@
+"""The validation notebooks execute end to end at quick size (nbclient, a real kernel)."""
+
+from pathlib import Path
+
+import nbformat
+import pytest
+from nbclient import NotebookClient
+
+ROOT = Path(__file__).resolve().parent.parent
+NOTEBOOKS = sorted((ROOT / "validation" / "notebooks").glob("*.ipynb"))
+
+pytestmark = pytest.mark.slow
+
+
+def test_notebooks_are_generated_from_make_notebooks(tmp_path, monkeypatch):
+    from validation import make_notebooks
+
+    monkeypatch.setattr(make_notebooks, "HERE", tmp_path)
+    make_notebooks.main()
+    assert {p.name for p in NOTEBOOKS} == {p.name for p in tmp_path.glob("*.ipynb")}
+    for nb in NOTEBOOKS:
+        fresh = nbformat.read(tmp_path / nb.name, as_version=4)
+        stored = nbformat.read(nb, as_version=4)
+        assert [c.source for c in fresh.cells] == [c.source for c in stored.cells], nb.name
+
+
+# front_speed and roughness run the same computation as tests/test_validation.py; executing
+# them again would double that CI time, so only their generation is checked above.
+CHEAP = [p for p in NOTEBOOKS if p.stem in ("bramson", "work_precision")]
+
+
+@pytest.mark.parametrize("path", CHEAP, ids=[p.stem for p in CHEAP])
+def test_notebook_runs(path, tmp_path, monkeypatch):
+    monkeypatch.setenv("PDEBACT_VALIDATION_OUT", str(tmp_path))
+    nb = nbformat.read(path, as_version=4)
+    client = NotebookClient(
+        nb, timeout=600, kernel_name="python3", resources={"metadata": {"path": str(path.parent)}}
+    )
+    client.execute()
+    outputs = [o for c in nb.cells if c.cell_type == "code" for o in c.get("outputs", [])]
+    assert not [o for o in outputs if o.output_type == "error"]
+    assert any(o.output_type in ("display_data", "execute_result") for o in outputs)
+    assert (tmp_path / f"{path.stem}.png").is_file()

@@ -1,0 +1,67 @@
+"""Write the validation notebooks, one per script: ``python -m validation.make_notebooks``.
+
+Each notebook runs its script at a size chosen in its first cell (``QUICK = True`` by default, as
+CI runs them), prints the table and shows the figure. Keeping the source here keeps the notebooks
+reviewable as code and free of stale outputs.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import nbformat
+
+HERE = Path(__file__).resolve().parent / "notebooks"
+
+RUN = "res = module.run(quick=QUICK, out=OUT)\n"
+TOPICS = {
+    "bramson": ("Bramson's lag and the discrete front speed",
+                RUN + "show(res['lag'])\nshow(res['dispersion'])"),
+    "front_speed": ("Front speed against C0 (paper Fig. velocity)", RUN + "show(res)"),
+    "roughness": ("Front roughness and growth exponents (paper Fig. stats)", RUN + "show(res)"),
+    "work_precision": ("What accuracy costs in time",
+                       RUN + "show(res['nb'])\nshow(res['agents'])"),
+}  # fmt: skip
+
+
+def notebook(title: str, module: str, body: str) -> nbformat.NotebookNode:
+    nb = nbformat.v4.new_notebook()
+    nb.cells = [
+        nbformat.v4.new_markdown_cell(
+            f"# {title}\n\nRuns `validation.{module}` (see its docstring and "
+            "`validation/README.md`). Set `QUICK = False` for the full size."
+        ),
+        nbformat.v4.new_code_cell(
+            "import importlib\nimport os\nimport sys\n\n"
+            "sys.path.insert(0, os.path.abspath(os.path.join(os.getcwd(), '..', '..')))\n"
+            "QUICK = os.environ.get('PDEBACT_FULL') != '1'\n"
+            "OUT = os.environ.get('PDEBACT_VALIDATION_OUT', 'results')\n"
+            f"module = importlib.import_module('validation.{module}')\n"
+            "def show(rows):\n"
+            "    keys = list(rows[0])\n"
+            "    print('  '.join(keys))\n"
+            "    for r in rows:\n"
+            "        print('  '.join(f'{r[k]:.4g}' if isinstance(r[k], float) else str(r[k])"
+            " for k in keys))"
+        ),
+        nbformat.v4.new_code_cell(body),
+        nbformat.v4.new_code_cell(
+            f"from IPython.display import Image\nImage(filename=os.path.join(OUT, '{module}.png'))"
+        ),
+    ]
+    nb.metadata["kernelspec"] = {
+        "name": "python3",
+        "display_name": "Python 3",
+        "language": "python",
+    }
+    return nb
+
+
+def main() -> None:
+    HERE.mkdir(exist_ok=True)
+    for name, (title, body) in TOPICS.items():
+        nbformat.write(notebook(title, name, body), HERE / f"{name}.ipynb")
+
+
+if __name__ == "__main__":
+    main()
