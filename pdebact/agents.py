@@ -158,9 +158,7 @@ class AgentModel:
         def sync() -> None:
             fvm.set_values(rate_var, self._rate)
 
-        from .continuum import _FipyEquation
-
-        return _FipyEquation(eq, sync)
+        return fvm.FipyEquation(eq, sync)
 
     # ------------------------------------------------------------------ state
 

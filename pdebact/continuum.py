@@ -84,28 +84,6 @@ def choose_backend(backend: str, method: str, nonlinear: bool, nx: int) -> str:
     return "spectral"
 
 
-class _FipyEquation:
-    """Adapter: an `fvm.ImplicitEquation` fed from the model's numpy fields.
-
-    ``sync`` copies the fields the FiPy terms depend on (ρ_B for the sink, c for the face
-    coefficient, the transfer) into their FiPy variables before the solve.
-    """
-
-    def __init__(self, equation: fvm.ImplicitEquation, sync) -> None:
-        self.equation = equation
-        self.sync = sync
-
-    terms = property(lambda self: self.equation.terms)
-    iterations = property(lambda self: self.equation.iterations)
-    solves = property(lambda self: self.equation.solves)
-    fallbacks = property(lambda self: self.equation.fallbacks)
-
-    def solve(self, f_old: np.ndarray, dt: float) -> np.ndarray:
-        self.sync()
-        fvm.set_values(self.equation.var, f_old)
-        return self.equation.solve(dt)
-
-
 class ContinuumModel:
     """A continuum model built from a scene: its grid, fields, equations and noise.
 
@@ -200,7 +178,7 @@ class ContinuumModel:
                 sink=self.gamma * rb_var if self.gamma > 0 else None,
                 solver=solver,
             )
-            self.equations["c"] = _FipyEquation(eq, sync)
+            self.equations["c"] = fvm.FipyEquation(eq, sync)
         b_diff = [t for t in spec.terms["rho_b"] if isinstance(t, Diffusion)]
         has_transfer = spec.has("rho_b", Transfer)
         if spec.terms["rho_b"]:
@@ -214,7 +192,7 @@ class ContinuumModel:
                 source=tr_var if has_transfer else None,
                 solver=solver,
             )
-            self.equations["rho_b"] = _FipyEquation(eq, sync)
+            self.equations["rho_b"] = fvm.FipyEquation(eq, sync)
 
     # ------------------------------------------------------------------ state
 

@@ -203,3 +203,25 @@ class ImplicitEquation:
             self.fallbacks += 1
             new = values(self.var)
         return new
+
+
+class FipyEquation:
+    """Adapter: an `ImplicitEquation` fed from the model's numpy fields.
+
+    ``sync`` copies the fields the FiPy terms depend on (ρ_B for the sink, c for the face
+    coefficient, the transfer) into their FiPy variables before the solve.
+    """
+
+    def __init__(self, equation: ImplicitEquation, sync) -> None:
+        self.equation = equation
+        self.sync = sync
+
+    terms = property(lambda self: self.equation.terms)
+    iterations = property(lambda self: self.equation.iterations)
+    solves = property(lambda self: self.equation.solves)
+    fallbacks = property(lambda self: self.equation.fallbacks)
+
+    def solve(self, f_old: np.ndarray, dt: float) -> np.ndarray:
+        self.sync()
+        set_values(self.equation.var, f_old)
+        return self.equation.solve(dt)

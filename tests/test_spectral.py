@@ -53,6 +53,24 @@ def rel(a, b):
     return float(np.max(np.abs(a - b)) / np.max(np.abs(b)))
 
 
+def _check_direct_inverse(grid, transform):
+    """Apply the matrix-free operator to the direct solution: the right-hand side comes back."""
+    rng = np.random.default_rng(2)
+    f = rng.random(grid.n_cells)
+    s = rng.random(grid.n_cells)
+    for D, sink in [(0.3, None), (2.0, 0.7)]:
+        eq = SpectralEquation(
+            grid,
+            D,
+            sink=None if sink is None else (lambda k=sink: k),
+            source=lambda: s,
+            transform=transform,
+        )
+        new = eq.solve(f, 0.2)
+        assert eq.last_method == "direct"
+        assert rel(eq.apply(new, 0.2), f + 0.2 * s) < 1e-12
+
+
 # dx != dy everywhere; with "lines", nx = 12 (and periodic nx = 80: 41 modes) solve the y systems
 # per mode with LAPACK, Neumann nx = 80 by the row-by-row vectorised Thomas sweep; nx = 1 strips
 GRIDS = [(1.2, 2.0, 12, 16), (8.0, 1.0, 80, 8), (0.25, 3.0, 1, 24)]
@@ -211,21 +229,9 @@ def test_terms_and_counters():
 def test_direct_solve_inverts_the_operator(periodic, transform, shape):
     """Apply the matrix-free operator to the solution: the right-hand side comes back."""
     nx, ny = shape
-    grid = fvm.rectangle(nx * 0.1, ny * 0.07, nx, ny, periodic_x=periodic)
-    rng = np.random.default_rng(2)
-    f = rng.random(grid.n_cells)
-    s = rng.random(grid.n_cells)
-    for D, sink in [(0.3, None), (2.0, 0.7)]:
-        eq = SpectralEquation(
-            grid,
-            D,
-            sink=None if sink is None else (lambda k=sink: k),
-            source=lambda: s,
-            transform=transform,
-        )
-        new = eq.solve(f, 0.2)
-        assert eq.last_method == "direct"
-        assert rel(eq.apply(new, 0.2), f + 0.2 * s) < 1e-12
+    _check_direct_inverse(
+        fvm.rectangle(nx * 0.1, ny * 0.07, nx, ny, periodic_x=periodic), transform
+    )
 
 
 def test_constant_solver_modes_agree():
@@ -298,20 +304,7 @@ def test_doubly_periodic_sink_zero_in_most_cells_equals_fipy():
 def test_doubly_periodic_direct_inverts_the_operator(transform, shape):
     nx, ny = shape
     grid = fvm.rectangle(nx * 0.1, ny * 0.07, nx, ny, periodic_x=True, periodic_y=True)
-    rng = np.random.default_rng(6)
-    f = rng.random(grid.n_cells)
-    s = rng.random(grid.n_cells)
-    for D, sink in [(0.3, None), (2.0, 0.7)]:
-        eq = SpectralEquation(
-            grid,
-            D,
-            sink=None if sink is None else (lambda k=sink: k),
-            source=lambda: s,
-            transform=transform,
-        )
-        new = eq.solve(f, 0.2)
-        assert eq.last_method == "direct"
-        assert rel(eq.apply(new, 0.2), f + 0.2 * s) < 1e-12
+    _check_direct_inverse(grid, transform)
 
 
 def test_doubly_periodic_operator_wraps():
