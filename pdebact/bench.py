@@ -167,24 +167,36 @@ def _fmt(r: dict) -> str:
     )
 
 
+def add_arguments(p) -> None:
+    """The bench options, shared by ``pdebact bench`` and ``python -m pdebact.bench``."""
+    p.add_argument("--quick", action="store_true", help="256² and 512² only, 1k and 10k cells")
+    p.add_argument("--sizes", type=int, nargs="+", help="grid sizes n (n² cells)")
+    p.add_argument("--models", nargs="+", choices=list(MODELS), help="continuum models to time")
+    p.add_argument(
+        "--backends", nargs="+", choices=["spectral", "fipy"], default=None,
+        help="solver layers to time (default both)",
+    )  # fmt: skip
+    p.add_argument("--steps", type=int, help="timed steps per backend")
+    p.add_argument("--no-agents", action="store_true", help="leave out the agents' mechanics")
+    p.add_argument("--out", default="bench.csv", help="CSV file for the table")
+
+
+def run_from_args(a) -> list[dict]:
+    """Run :func:`bench` with the options of :func:`add_arguments`."""
+    return bench(
+        quick=a.quick, out=a.out, sizes=a.sizes, models=a.models,
+        backends=tuple(a.backends or ("spectral", "fipy")), steps=a.steps,
+        agents=not a.no_agents,
+    )  # fmt: skip
+
+
 def main(argv=None) -> int:
     """``python -m pdebact.bench [--sizes N ...] [--models M ...] [--backends B ...]``."""
     import argparse
 
     p = argparse.ArgumentParser(prog="python -m pdebact.bench", description=__doc__.split("\n")[0])
-    p.add_argument("--quick", action="store_true", help="256² and 512² only, 1k and 10k cells")
-    p.add_argument("--sizes", type=int, nargs="+", help="grid sizes n (n² cells)")
-    p.add_argument("--models", nargs="+", choices=list(MODELS))
-    p.add_argument("--backends", nargs="+", choices=["spectral", "fipy"], default=None)
-    p.add_argument("--steps", type=int, help="timed steps per backend")
-    p.add_argument("--no-agents", action="store_true", help="leave out the agents' mechanics")
-    p.add_argument("--out", default="bench.csv", help="CSV file for the table")
-    a = p.parse_args(argv)
-    bench(
-        quick=a.quick, out=a.out, sizes=a.sizes, models=a.models,
-        backends=tuple(a.backends or ("spectral", "fipy")), steps=a.steps,
-        agents=not a.no_agents,
-    )  # fmt: skip
+    add_arguments(p)
+    run_from_args(p.parse_args(argv))
     return 0
 
 

@@ -55,8 +55,9 @@ def _parser() -> argparse.ArgumentParser:
     d.add_argument("--debug", action="store_true", help=argparse.SUPPRESS)
 
     b = sub.add_parser("bench", help="time a step per model, grid size and solver layer")
-    b.add_argument("--quick", action="store_true", help="256² and 512² only, 1k and 10k cells")
-    b.add_argument("--out", default="bench.csv", help="CSV file for the table")
+    from .bench import add_arguments as _bench_arguments
+
+    _bench_arguments(b)
     b.add_argument("--debug", action="store_true", help=argparse.SUPPRESS)
 
     s = sub.add_parser("scenes", help="list the built-in scenes")
@@ -115,9 +116,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         if args.command == "resume":
             return _cmd_resume(args)
         if args.command == "bench":
-            from .bench import bench
+            from .bench import run_from_args
 
-            bench(quick=args.quick, out=args.out)
+            run_from_args(args)
             return 0
         if args.command == "sweep":
             return _sweep_main(args)

@@ -35,3 +35,15 @@ def test_interleaved_rows_and_ratio(tmp_path):
                  agents=False, echo=lambda s: None)  # fmt: skip
     assert len(rows) == 1 and rows[0]["backend"] == "spectral" and out.exists()
     assert "ratio_to_spectral" in out.read_text().splitlines()[0]
+
+
+def test_cli_bench_takes_the_subset_options(tmp_path, capsys):
+    from pdebact.cli import main
+
+    out = tmp_path / "cli.csv"
+    argv = ["bench", "--sizes", "16", "--models", "sNB", "--backends", "spectral",
+            "--steps", "1", "--no-agents", "--out", str(out)]  # fmt: skip
+    assert main(argv) == 0
+    lines = out.read_text().splitlines()
+    assert len(lines) == 2 and ",spectral,256," in lines[1]
+    assert "sNB" in capsys.readouterr().out
