@@ -30,6 +30,9 @@ def build(scene: Scene) -> Any:
         For ``kind = "continuum"`` or ``"agents"``.
     """
     effects = make_effects(scene)
+    from . import solver_suite
+
+    solver_suite.request(scene.solver.backend)  # before FiPy is first imported
     if scene.kind == "continuum":
         from .continuum import build_continuum
 

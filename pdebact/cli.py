@@ -39,6 +39,12 @@ def _parser() -> argparse.ArgumentParser:
         "--set effects.noise=false removes an effect",
     )
     r.add_argument("--overwrite", action="store_true", help="replace a run already in --out")
+    r.add_argument(
+        "--solver",
+        choices=("auto", "fipy", "spectral", "petsc"),
+        help="solver layer (sets solver.backend); petsc: one grid over the ranks of "
+        "mpiexec -n P, noise keyed by cell id (docs/scale-out.md)",
+    )
     r.add_argument("--no-progress", action="store_true", help="no progress bar")
     r.add_argument("--debug", action="store_true", help=argparse.SUPPRESS)
 
@@ -80,6 +86,8 @@ def _cmd_scenes() -> int:
 
 
 def _summary(result) -> None:
+    if result.rank != 0:
+        return  # one line per run, not per MPI rank
     scene, obs = result.scene, result.observables
     print(
         f"{scene.name}: t = {scene.t_end:g} in {result.model.steps} steps, "
@@ -89,14 +97,37 @@ def _summary(result) -> None:
     print(f"wrote {result.out}/")
 
 
-def _cmd_run(args: argparse.Namespace) -> int:
-    from .runner import prepare_out, run
+def _scene_for_run(args: argparse.Namespace):
+    """The scene of ``pdebact run``: the file or name, ``--set`` overrides, then ``--solver``.
+
+    ``--solver petsc`` also draws the noise from keyed streams (``effects.noise.generator =
+    "keyed"``), which a run split over ranks needs.
+    """
     from .scene import load_scene
 
-    scene = load_scene(args.scene, overrides=args.overrides)
-    out = args.out or Path("runs") / f"{scene.name}-{time.strftime('%Y%m%d-%H%M%S')}"
-    out = prepare_out(out, overwrite=args.overwrite)
-    _summary(run(scene, out=out, progress=False if args.no_progress else None, overwrite=True))
+    overrides = list(args.overrides)
+    if args.solver is not None:
+        if args.solver == "petsc":
+            base = load_scene(args.scene, overrides=overrides, check_memory=False)
+            if "noise" in base.effects and base.effects.noise.generator != "keyed":
+                overrides.append('effects.noise.generator="keyed"')
+        overrides.append(f'solver.backend="{args.solver}"')
+    return load_scene(args.scene, overrides=overrides)
+
+
+def _cmd_run(args: argparse.Namespace) -> int:
+    from .runner import run
+
+    scene = _scene_for_run(args)
+    out = args.out
+    if out is None:
+        out = Path("runs") / f"{scene.name}-{time.strftime('%Y%m%d-%H%M%S')}"
+        if scene.solver.backend == "petsc":  # one folder for all ranks: rank 0's clock
+            from .mpi import world
+
+            out = world().bcast(out, root=0)
+    progress = False if args.no_progress else None
+    _summary(run(scene, out=out, progress=progress, overwrite=args.overwrite))
     return 0
 
 
@@ -110,6 +141,23 @@ def _cmd_resume(args: argparse.Namespace) -> int:
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the ``pdebact`` console script."""
     args = _parser().parse_args(argv)
+    from .mpi import launched_ranks
+
+    if launched_ranks() == 1:
+        return _main(args)
+    try:  # one of several MPI ranks: an unexpected error must not leave the others waiting
+        return _main(args)
+    except Exception:
+        import traceback
+
+        traceback.print_exc()
+        from mpi4py import MPI
+
+        MPI.COMM_WORLD.Abort(1)
+        return 1  # pragma: no cover
+
+
+def _main(args: argparse.Namespace) -> int:
     try:
         if args.command == "scenes":
             return _cmd_scenes()

@@ -8,7 +8,9 @@ One step of length :math:`\Delta t` (operator splitting, DESIGN §2.2), in this 
 
 1. **noise** (only with the ``noise`` effect): the exact Dornic step of
    :math:`du/dt = \sigma\sqrt{u(1-u)}\,\eta` for :math:`u = \rho_B/\rho`, with :math:`\rho` fixed
-   (`pdebact.noise.demographic_step`). Both fields stay ≥ 0 and :math:`\rho` is untouched.
+   (`pdebact.noise.demographic_step`, or `pdebact.keyed_noise.keyed_demographic_step` with
+   ``generator = "keyed"``, keyed by the step number). Both fields stay ≥ 0 and :math:`\rho` is
+   untouched.
 2. **nutrient**, implicit: :math:`(c - c^{old})/\Delta t = D\nabla^2 c - \gamma\rho_B^{old} c`.
    The consumption is implicit, so c ≥ 0 for any step. Values the linear solver leaves
    slightly negative (at its tolerance) are set to 0 and the total is restored, so that
@@ -21,6 +23,11 @@ One step of length :math:`\Delta t` (operator splitting, DESIGN §2.2), in this 
 
 With no-flux or periodic boundaries the diffusion operators conserve their field, so
 :math:`\int(\rho_B + c)\,d\Omega` is conserved to round-off whatever the solver tolerance.
+
+With ``solver.backend = "petsc"`` the grid is split over the MPI ranks (FiPy's PETSc suite):
+each rank holds and steps its slab of rows plus two ghost rows, the totals of steps 2–3 are sums
+over the owned cells of all ranks, and the keyed noise gives a ghost the same draw as its owner,
+so every rank computes the same step as one process would, to the solver tolerance.
 """
 
 from __future__ import annotations
@@ -32,17 +39,24 @@ from typing import Any
 import numpy as np
 
 from . import fvm, kernels, stepping
+from .keyed_noise import keyed_demographic_step
+from .mpi import SerialComm, world
 from .noise import demographic_step, noise_sigma
 from .scene import Scene
 from .terms import Consumption, ContinuumSpec, Diffusion, Transfer
 
 
-def initial_fields(grid: fvm.Grid, C0: float, a: float, b: float) -> tuple[np.ndarray, np.ndarray]:
-    r"""The paper's initial condition, flat in FiPy order.
+def initial_fields(
+    grid: fvm.Grid, C0: float, a: float, b: float, gids: np.ndarray | None = None
+) -> tuple[np.ndarray, np.ndarray]:
+    r"""The paper's initial condition, flat in FiPy order (of the cells ``gids``, default all).
 
     :math:`\rho_B = \tfrac12[1 - \tanh(a(y - b))]`, :math:`c = C_0(1 - \rho_B)`.
     """
-    y = np.repeat(grid.y_centres(), grid.nx)
+    if gids is None:
+        y = np.repeat(grid.y_centres(), grid.nx)
+    else:
+        y = (gids // grid.nx + 0.5) * grid.dy
     rho_b = 0.5 * (1.0 - np.tanh(a * (y - b)))
     return rho_b, C0 * (1.0 - rho_b)
 
@@ -88,6 +102,80 @@ def choose_backend(backend: str, method: str, nonlinear: bool, nx: int) -> str:
 _EMPTY = np.empty(0)  # "no weights" for `kernels.clip_sum`
 
 
+class WholeGrid:
+    """The cells of a model held whole by one process: totals are plain sums (`kernels`)."""
+
+    gids = None
+    partitioned = False
+
+    def __init__(self) -> None:
+        self.comm = SerialComm()
+
+    def total(self, f: np.ndarray) -> float:
+        """Σ f over the grid."""
+        return float(f.sum())
+
+    def clip_sum(self, f: np.ndarray, w: np.ndarray, wscale: float) -> float:
+        """Clip f to ≥ 0 in place; Σ f (1 + wscale w) over the grid (`kernels.clip_sum`)."""
+        return kernels.clip_sum(f, w, wscale)
+
+    def scale_gain(self, f, k, w, wscale, gain_out, divisor) -> float:
+        """`kernels.scale_gain` over the grid."""
+        return kernels.scale_gain(f, k, w, wscale, gain_out, divisor)
+
+
+class RankBlock(WholeGrid):
+    """This rank's slab of a grid split over MPI ranks (``solver.backend = "petsc"``).
+
+    The local arrays hold the owned cells (``owned``, a contiguous range) and the ghosts next to
+    them, in FiPy's local order; ``gids`` are their global ids. Every elementwise operation is
+    done on all local cells (a ghost holds its owner's value, so it gets the same result);
+    totals are taken over the owned cells and summed over the ranks.
+    """
+
+    partitioned = True
+
+    def __init__(self, comm, gids: np.ndarray, owned: slice) -> None:
+        self.comm, self.gids, self.owned = comm, gids, owned
+        self._ghosts = (slice(0, owned.start), slice(owned.stop, gids.size))
+
+    def total(self, f: np.ndarray) -> float:
+        return float(self.comm.allreduce(float(f[self.owned].sum())))
+
+    def clip_sum(self, f: np.ndarray, w: np.ndarray, wscale: float) -> float:
+        o = self.owned
+        s = kernels.clip_sum(f[o], w[o] if w.size else w, wscale)
+        for g in self._ghosts:
+            np.maximum(f[g], 0.0, out=f[g])
+        return float(self.comm.allreduce(s))
+
+    def scale_gain(self, f, k, w, wscale, gain_out, divisor) -> float:
+        o = self.owned
+        s = kernels.scale_gain(f[o], k, w[o], wscale, gain_out[o], divisor)
+        for g in self._ghosts:
+            kernels.scale_gain(f[g], k, w[g], wscale, gain_out[g], divisor)
+        return float(self.comm.allreduce(s))
+
+    def gather(self, f: np.ndarray, n_cells: int) -> np.ndarray | None:
+        """The whole field on rank 0 (None elsewhere); collective."""
+        o = self.owned
+        parts = self.comm.gather((self.gids[o], f[o]), root=0)
+        if self.comm.rank != 0:
+            return None
+        out = np.empty(n_cells)
+        for ids, vals in parts:
+            out[ids] = vals
+        return out
+
+    def allgather(self, f: np.ndarray, n_cells: int) -> np.ndarray:
+        """The whole field on every rank; collective."""
+        o = self.owned
+        out = np.empty(n_cells)
+        for ids, vals in self.comm.allgather((self.gids[o], f[o])):
+            out[ids] = vals
+        return out
+
+
 class ContinuumModel:
     """A continuum model built from a scene: its grid, fields, equations and noise.
 
@@ -102,11 +190,16 @@ class ContinuumModel:
         self.scene = scene
         self.spec = spec
         d = scene.domain
-        self.grid = fvm.rectangle(d.Lx, d.Ly, d.nx, d.ny, periodic_x=d.boundary == "periodic-x")
+        partitioned = scene.solver.backend == "petsc"
+        self.grid = fvm.rectangle(
+            d.Lx, d.Ly, d.nx, d.ny, periodic_x=d.boundary == "periodic-x", partitioned=partitioned
+        )
+        self.block = RankBlock(world(), *fvm.local_block(self.grid)) if partitioned else WholeGrid()
         ini = scene.initial
-        # the state: flat numpy arrays in FiPy order (FiPy variables exist on the FiPy path only)
-        self._rb, self._cc = initial_fields(self.grid, ini.C0, ini.a, ini.b)
-        self._transfer = np.zeros(self.grid.n_cells)
+        # the state: flat numpy arrays in FiPy order, of this process's cells (all of them unless
+        # partitioned); FiPy variables exist on the FiPy path only
+        self._rb, self._cc = initial_fields(self.grid, ini.C0, ini.a, ini.b, self.block.gids)
+        self._transfer = np.zeros_like(self._rb)
         self._spare: dict[str, np.ndarray] = {}  # the spectral layer's output arrays
         self._scratch = np.zeros(0)  # γ ρ_B, then max(c, 0), for the spectral solves
         self.t = 0.0
@@ -136,9 +229,13 @@ class ContinuumModel:
             self._build_fipy(spec, solver)
 
         self._rng = None
+        self._noise_key: int | None = None  # the keyed generator's key (a uint64)
         if spec.noise is not None:
             (noise_seq,) = scene.rng_streams(1)
-            self._rng = np.random.default_rng(noise_seq)
+            if spec.noise.generator == "keyed":
+                self._noise_key = int(noise_seq.generate_state(1, np.uint64)[0])
+            else:
+                self._rng = np.random.default_rng(noise_seq)
 
     def _build_spectral(self, spec: ContinuumSpec) -> None:
         from .spectral import SpectralEquation
@@ -216,14 +313,39 @@ class ContinuumModel:
     # ------------------------------------------------------------------ state
 
     @property
+    def partitioned(self) -> bool:
+        """Whether the grid is split over MPI ranks (``solver.backend = "petsc"``)."""
+        return self.block.partitioned
+
+    @property
     def rho_b(self) -> np.ndarray:
-        """Bacteria density, flat in FiPy order (a copy)."""
-        return self._rb.copy()
+        """Bacteria density of the whole grid, flat in FiPy order (a copy).
+
+        Partitioned: gathered from all ranks onto every rank, so every rank must ask (a
+        collective); `output_state` gathers onto rank 0 only.
+        """
+        return self._whole(self._rb)
 
     @property
     def c(self) -> np.ndarray:
-        """Nutrient concentration, flat in FiPy order (a copy)."""
-        return self._cc.copy()
+        """Nutrient concentration of the whole grid, flat in FiPy order (a copy; see `rho_b`)."""
+        return self._whole(self._cc)
+
+    def _whole(self, f: np.ndarray) -> np.ndarray:
+        if self.block.partitioned:
+            return self.block.allgather(f, self.grid.n_cells)
+        return f.copy()
+
+    def output_state(self) -> ContinuumModel | FieldState | None:
+        """What the writers read: the model itself, or, partitioned, a `FieldState` gathered on
+        rank 0 (None on the other ranks). Collective when partitioned."""
+        if not self.block.partitioned:
+            return self
+        n = self.grid.n_cells
+        rb, cc = self.block.gather(self._rb, n), self.block.gather(self._cc, n)
+        if rb is None:
+            return None
+        return FieldState(self.scene, self.grid, self.t, self.steps, rb, cc)
 
     @property
     def rng(self) -> np.random.Generator | None:
@@ -231,18 +353,26 @@ class ContinuumModel:
         return self._rng
 
     def set_fields(self, rho_b: np.ndarray, c: np.ndarray) -> None:
-        """Replace both fields (flat arrays in FiPy order)."""
+        """Replace both fields (flat arrays of the whole grid, in FiPy order)."""
         rho_b, c = np.array(rho_b, dtype=float), np.array(c, dtype=float)
         if rho_b.shape != (self.grid.n_cells,) or c.shape != rho_b.shape:
             raise ValueError(f"fields must have shape ({self.grid.n_cells},)")
+        if self.block.partitioned:
+            rho_b, c = rho_b[self.block.gids], c[self.block.gids]
         self._rb, self._cc = rho_b, c
 
-    def checkpoint_arrays(self) -> dict[str, np.ndarray]:
-        """The full state as plain arrays (no pickle): fields, time, step count, RNG state."""
+    def checkpoint_arrays(self) -> dict[str, np.ndarray] | None:
+        """The full state as plain arrays (no pickle): fields, time, step count, RNG state.
+
+        Partitioned: collective; the arrays on rank 0, None on the other ranks.
+        """
+        state = self.output_state()
+        if state is None:
+            return None
         rng = json.dumps(self._rng.bit_generator.state) if self._rng is not None else ""
         return {
-            "rho_b": self.rho_b,
-            "c": self.c,
+            "rho_b": state.rho_b,
+            "c": state.c,
             "t": np.float64(self.t),
             "steps": np.int64(self.steps),
             "rng_state": np.str_(rng),
@@ -273,31 +403,36 @@ class ContinuumModel:
 
     def step(self, dt: float) -> None:
         """Advance the fields by one step of length ``dt`` (order in the module docstring)."""
-        rb, cc = self._rb, self._cc
+        rb, cc, block = self._rb, self._cc, self.block
         if self._rng is not None:
             demographic_step(rb, cc, self.noise_sigma, dt, self._rng, out=(rb, cc))
+        elif self._noise_key is not None:
+            keyed_demographic_step(
+                rb, cc, self.noise_sigma, dt, seed=self._noise_key, step=self.steps,
+                gids=block.gids, out=(rb, cc),
+            )  # fmt: skip
 
         gain_total = None  # Σ Δt·T, what the nutrient lost to the bacteria
         if "c" in self.equations:
-            c_old_total = cc.sum()
+            c_old_total = block.total(cc)
             c_new = self._solve("c", cc, dt)
             # clip negatives, restore Σ c_new (1 + Δt γ ρ_B) = Σ c_old (`fvm.restore_total`), and
             # hand the consumption Δt γ ρ_B c_new to the bacteria as T = γ ρ_B c_new
             wscale = dt * self.gamma
-            total = kernels.clip_sum(c_new, rb if self.gamma > 0 else _EMPTY, wscale)
+            total = block.clip_sum(c_new, rb if self.gamma > 0 else _EMPTY, wscale)
             k = c_old_total / total if total > 0.0 and c_old_total > 0.0 else 1.0
             if self.gamma > 0:
-                gain_total = kernels.scale_gain(c_new, k, rb, wscale, self._transfer, dt)
+                gain_total = block.scale_gain(c_new, k, rb, wscale, self._transfer, dt)
             elif k != 1.0:
                 kernels.scale(c_new, k)
             self._cc = c_new
 
         if "rho_b" in self.equations:
-            target = rb.sum()
+            target = block.total(rb)
             if gain_total is not None:
                 target += gain_total
             rb_new = self._solve("rho_b", rb, dt)
-            total = kernels.clip_sum(rb_new, _EMPTY, 0.0)  # restore the total (`restore_total`)
+            total = block.clip_sum(rb_new, _EMPTY, 0.0)  # restore the total (`restore_total`)
             if total > 0.0 and target > 0.0:
                 kernels.scale(rb_new, target / total)
             self._rb = rb_new
@@ -319,6 +454,18 @@ class ContinuumModel:
     def advance(self, t_target: float, dt: float | None = None, on_step=None) -> None:
         """Step to ``t_target`` exactly, in equal steps no longer than ``dt`` (scene dt)."""
         stepping.advance(self, t_target, self.scene.dt if dt is None else dt, on_step)
+
+
+class FieldState:
+    """A continuum state gathered on one process: what the samplers and writers read.
+
+    Has the attributes of a `ContinuumModel` that they use: ``scene``, ``grid``, ``t``,
+    ``steps``, ``rho_b``, ``c`` (whole-grid arrays in FiPy order).
+    """
+
+    def __init__(self, scene, grid, t, steps, rho_b, c) -> None:
+        self.scene, self.grid, self.t, self.steps = scene, grid, t, steps
+        self.rho_b, self.c = rho_b, c
 
 
 def build_continuum(scene: Scene, effects: list) -> ContinuumModel:

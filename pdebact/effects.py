@@ -127,7 +127,9 @@ class Noise(Effect):
 
     ``scaling = "lattice"`` uses :math:`\sigma = \mu` per grid cell, as the paper does;
     ``"continuum"`` uses :math:`\sigma^2 = \mu^2/V_{cell}`, the grid-independent discretisation
-    of white noise.
+    of white noise. ``generator = "keyed"`` draws every cell's numbers from a Philox stream keyed
+    by (seed, step, cell id) (`pdebact.keyed_noise`): the same law, other numbers, and the same
+    run whatever the partition of the grid (required by ``solver.backend = "petsc"``).
     """
 
     name = "noise"
@@ -138,10 +140,16 @@ class Noise(Effect):
         "scaling": Param(
             "str", default="lattice", choices=("lattice", "continuum"), doc="per-cell convention"
         ),
+        "generator": Param(
+            "str",
+            default="sequential",
+            choices=("sequential", "keyed"),
+            doc="random numbers: one stream over the cells, or keyed by (seed, step, cell id)",
+        ),
     }
 
     def contribute(self, spec: ContinuumSpec) -> None:
-        spec.noise = DemographicNoise(self.mu, self.scaling)
+        spec.noise = DemographicNoise(self.mu, self.scaling, self.generator)
 
 
 # --------------------------------------------------------------------------- agent effects

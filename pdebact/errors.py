@@ -19,6 +19,9 @@ class SceneError(ValueError):
         self.reason = reason
         super().__init__(f"{key}: {reason}" if key else reason)
 
+    def __reduce__(self):  # picklable (sent between MPI ranks and Dask workers)
+        return (type(self), (self.key, self.reason))
+
 
 class DivergenceError(RuntimeError):
     """A run whose state broke an invariant (NaN, negative density, mass error)."""

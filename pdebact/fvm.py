@@ -7,16 +7,27 @@ bookkeeping or its solver classes. The linear solver is chosen in one place,
 
 from __future__ import annotations
 
+import os
 import warnings
 from dataclasses import dataclass
 
 import numpy as np
 
+# FiPy's solver suite is fixed at its first import (`pdebact.solver_suite`): SciPy unless a run
+# asked for PETSc (``solver.backend = "petsc"``) or the user set FIPY_SOLVERS.
+os.environ.setdefault("FIPY_SOLVERS", "scipy")
 with warnings.catch_warnings():
     # FiPy 4.0.3 imports numpy.core, deprecated in numpy 2: silence that one warning only.
     warnings.filterwarnings("ignore", category=DeprecationWarning)
     import fipy as fp
-    from fipy.solvers.scipy import LinearCGSolver, LinearLUSolver
+    from fipy.solvers import solver_suite
+    from fipy.tools import parallelComm, serialComm
+
+#: the FiPy solver suite of this process: "scipy", or "petsc" for partitioned runs
+SUITE = str(solver_suite)
+
+# the suite's solver classes (FiPy exports those of the suite it was imported with)
+LinearCGSolver, LinearLUSolver = fp.LinearCGSolver, fp.LinearLUSolver
 
 
 @dataclass(frozen=True)
@@ -60,19 +71,71 @@ class Grid:
 
 
 def rectangle(
-    Lx: float, Ly: float, nx: int, ny: int, periodic_x: bool = False, periodic_y: bool = False
+    Lx: float,
+    Ly: float,
+    nx: int,
+    ny: int,
+    periodic_x: bool = False,
+    periodic_y: bool = False,
+    partitioned: bool = False,
 ) -> Grid:
-    """A uniform rectangular grid: no-flux (Neumann) sides, periodic left-right, or periodic."""
+    """A uniform rectangular grid: no-flux (Neumann) sides, periodic left-right, or periodic.
+
+    ``partitioned``: the FiPy mesh is split over the MPI ranks (FiPy's parallel communicator;
+    slabs of whole rows with two ghost rows, see `local_block`); otherwise it is whole on this
+    process. The `Grid` describes the whole grid either way.
+    """
     dx, dy = Lx / nx, Ly / ny
+    comm = parallelComm if partitioned else serialComm
     if periodic_x and periodic_y:
-        mesh = fp.PeriodicGrid2D(dx=dx, dy=dy, nx=nx, ny=ny)
+        cls = fp.PeriodicGrid2D
     elif periodic_y:
-        mesh = fp.PeriodicGrid2DTopBottom(dx=dx, dy=dy, nx=nx, ny=ny)
+        cls = fp.PeriodicGrid2DTopBottom
     elif periodic_x:
-        mesh = fp.PeriodicGrid2DLeftRight(dx=dx, dy=dy, nx=nx, ny=ny)
+        cls = fp.PeriodicGrid2DLeftRight
     else:
-        mesh = fp.Grid2D(dx=dx, dy=dy, nx=nx, ny=ny)  # a UniformGrid2D for scalar dx, dy
+        cls = fp.Grid2D  # a UniformGrid2D for scalar dx, dy
+    mesh = cls(dx=dx, dy=dy, nx=nx, ny=ny, communicator=comm)
     return Grid(float(Lx), float(Ly), int(nx), int(ny), bool(periodic_x), mesh, bool(periodic_y))
+
+
+def local_block(grid: Grid) -> tuple[np.ndarray, slice]:
+    """This process's cells of a (partitioned) grid.
+
+    Returns
+    -------
+    gids : ndarray of int64
+        The global ids (``j * nx + i``) of the local cells, ghosts included, in the order of the
+        local field arrays (FiPy's ``_globalOverlappingCellIDs``).
+    owned : slice
+        The local cells this process owns (no ghosts): a contiguous range of the local arrays,
+        since FiPy splits a grid into slabs of whole rows.
+    """
+    mesh = grid.mesh
+    gids = np.asarray(mesh._globalOverlappingCellIDs, dtype=np.int64)
+    own = np.asarray(mesh._localNonOverlappingCellIDs, dtype=np.int64)
+    lo = int(own[0]) if own.size else 0
+    if own.size and not np.array_equal(own, np.arange(lo, lo + own.size)):
+        raise ValueError("the local cells of the partitioned mesh are not one contiguous range")
+    return gids, slice(lo, lo + own.size)
+
+
+class LatticeMesh:
+    """The geometry of a whole `Grid` without a FiPy mesh (for writing a partitioned run).
+
+    Has the attributes `pdebact.vtk.mesh_geometry` reads of a FiPy ``Grid2D``:
+    ``vertexCoords`` (the ``(nx + 1) (ny + 1)`` lattice, x fastest), ``cellCenters`` and
+    ``numberOfCells``.
+    """
+
+    def __init__(self, grid: Grid) -> None:
+        xv = np.arange(grid.nx + 1) * grid.dx
+        yv = np.arange(grid.ny + 1) * grid.dy
+        self.vertexCoords = np.array([np.tile(xv, grid.ny + 1), np.repeat(yv, grid.nx + 1)])
+        self.cellCenters = np.array(
+            [np.tile(grid.x_centres(), grid.ny), np.repeat(grid.y_centres(), grid.nx)]
+        )
+        self.numberOfCells = grid.n_cells
 
 
 def cell_field(grid: Grid, name: str, value: np.ndarray | float) -> object:
@@ -185,7 +248,8 @@ class ImplicitEquation:
                 new /= 1.0 + dt * np.asarray(self.sink.value)
             set_values(self.var, new)
             return new
-        if self.source is None and not np.any(self.var.value):
+        comm = self.var.mesh.communicator  # all ranks take the same branches (collective)
+        if self.source is None and not comm.any(np.asarray(self.var.value) != 0):
             return values(self.var)  # a zero field stays zero (FiPy's criterion would divide 0/0)
         old = values(self.var)
         with warnings.catch_warnings():
@@ -195,7 +259,7 @@ class ImplicitEquation:
         self.iterations += int(getattr(conv, "iterations", 0) or 0)
         self.solves += 1
         new = values(self.var)
-        if not np.isfinite(new).all() and self.config.method != "lu":
+        if self.config.method != "lu" and not comm.all(np.isfinite(new)):
             # CG breaks down (0/0) when its start is already the solution, e.g. a diffusion
             # coefficient that vanishes everywhere: solve that step directly instead.
             set_values(self.var, old)

@@ -20,6 +20,7 @@ only exchanges halos (:func:`exchange_halo`).
 
 from __future__ import annotations
 
+import os
 from collections.abc import Sequence
 from typing import Any
 
@@ -34,6 +35,7 @@ __all__ = [
     "gather_field",
     "global_ids",
     "global_sum",
+    "launched_ranks",
     "noise_step",
     "partition",
     "scatter_field",
@@ -88,6 +90,25 @@ def world() -> Any:
     except ImportError:
         return SerialComm()
     return MPI.COMM_WORLD
+
+
+#: environment variables in which MPI launchers give the number of ranks: Open MPI's mpiexec,
+#: and MPICH's (Hydra) and Intel MPI's, and srun with PMI
+RANK_COUNT_VARIABLES = ("OMPI_COMM_WORLD_SIZE", "PMI_SIZE")
+
+
+def launched_ranks(environ: dict | None = None) -> int:
+    """The number of MPI ranks this process was started among, from the launcher's environment.
+
+    Reads `RANK_COUNT_VARIABLES` without importing mpi4py (so it is cheap and safe before FiPy
+    is imported); 1 when none is set, i.e. a plain ``python`` or ``pdebact`` start.
+    """
+    env = os.environ if environ is None else environ
+    for name in RANK_COUNT_VARIABLES:
+        value = env.get(name, "")
+        if value.strip().isdigit():
+            return max(1, int(value))
+    return 1
 
 
 def partition(ny: int, nx: int, nprocs: int, scheme: str = "even") -> list[slice]:

@@ -11,6 +11,11 @@ Order within a run: write ``scene.toml``; build; sample t = 0; then for each out
 t_k, checkpoint when the checkpoint interval has passed. SIGINT or SIGTERM stops the run after the
 step in progress, writes a checkpoint of that exact state (mid-interval: the step plan is stored
 too) and raises `RunInterrupted`; `resume` continues it bit for bit.
+
+Under MPI (``solver.backend = "petsc"``, ``mpiexec -n P``) every rank runs this loop on its
+part of the grid; at each output time the fields are gathered on rank 0, which alone checks,
+samples and writes; the guard's verdict, the sampled row and a stop request are shared with
+every rank, so all ranks stop, fail or finish together and return the same `RunResult`.
 """
 
 from __future__ import annotations
@@ -31,7 +36,7 @@ from typing import Any
 import numpy as np
 
 from .builder import build
-from .errors import SceneError
+from .errors import DivergenceError, SceneError
 from .guard import Guard
 from .observables import ContinuumSampler, bacteria_fraction
 from .pictures import save_colony_png, save_fraction_png, save_observables_plot
@@ -70,6 +75,8 @@ class RunResult:
         Seconds.
     timings : dict
         Seconds spent building, stepping, sampling and writing.
+    rank : int
+        This process's MPI rank (0 unless the run is partitioned).
     """
 
     scene: Scene
@@ -78,6 +85,7 @@ class RunResult:
     out: Path | None
     wall_time: float
     timings: dict[str, float] = field(default_factory=dict)
+    rank: int = 0
 
 
 def output_times(t_end: float, every: float) -> np.ndarray:
@@ -212,6 +220,41 @@ def vtk_fields(model, kind: str) -> dict[str, np.ndarray]:
     return {"rho_B": rho_b, "c": c, "rho": rho_b + c, "u": bacteria_fraction(rho_b, c)}
 
 
+def _communicator(scene: Scene):
+    """MPI's world for a partitioned run (``solver.backend = "petsc"``), else one rank.
+
+    Refuses, before any work, a run started as one of several MPI ranks that would not be
+    partitioned: each rank would run the whole scene into the same files.
+    """
+    from .mpi import SerialComm, launched_ranks, world
+
+    ranks = launched_ranks()
+    if scene.kind == "continuum" and scene.solver.backend == "petsc":
+        return world()
+    if ranks > 1:
+        raise SceneError(
+            "solver.backend",
+            f'this process is one of {ranks} MPI ranks, but only "petsc" splits a scene over '
+            "ranks (pdebact run SCENE --solver petsc)",
+        )
+    return SerialComm()
+
+
+def _on_root(comm, fn):
+    """Run ``fn`` on rank 0 only; every rank returns its result or raises its SceneError or
+    DivergenceError (so all ranks leave a collective section together)."""
+    result, error = None, None
+    if comm.rank == 0:
+        try:
+            result = fn()
+        except (SceneError, DivergenceError) as exc:
+            error = exc
+    result, error = comm.bcast((result, error), root=0)
+    if error is not None:
+        raise error
+    return result
+
+
 def _solver_description(model) -> str:
     if getattr(model, "backend", "fipy") == "spectral":
         return (
@@ -219,6 +262,15 @@ def _solver_description(model) -> str:
             "periodic) for constant coefficients, preconditioned CG (criterion 'initial', "
             "round-off floor) otherwise"
         )
+    from .fvm import SUITE
+
+    if SUITE == "petsc":
+        ranks = model.block.comm.size if hasattr(model, "block") else 1
+        return {
+            "lu": f"PETSc LU (FiPy LinearLUSolver), {ranks} MPI rank(s)",
+            "cg": f"PETSc conjugate gradients (FiPy LinearCGSolver), criterion 'initial', "
+            f"{ranks} MPI rank(s)",
+        }[model.linear_method]
     return {
         "lu": "scipy SuperLU (FiPy LinearLUSolver)",
         "cg": "scipy conjugate gradients (FiPy LinearCGSolver), criterion 'initial'",
@@ -228,10 +280,14 @@ def _solver_description(model) -> str:
 class _Run:
     """The state of one run loop: model, sampler, writers, position in the output plan."""
 
-    def __init__(self, scene: Scene, out_dir: Path | None, progress: bool | None) -> None:
+    def __init__(
+        self, scene: Scene, out_dir: Path | None, progress: bool | None, comm=None
+    ) -> None:
         self.scene = scene
         self.out_dir = out_dir
-        self.progress = progress
+        self.comm = comm if comm is not None else _communicator(scene)
+        self.root = self.comm.rank == 0
+        self.progress = progress if self.root else False
         self.times = output_times(scene.t_end, scene.output.every)
         self.timings = {"build": 0.0, "step": 0.0, "sample": 0.0, "write": 0.0}
         t0 = time.perf_counter()
@@ -249,13 +305,23 @@ class _Run:
 
     # -------------------------------------------------------------- output
 
+    def view(self):
+        """What the writers read (`ContinuumModel.output_state`): the model, or its gathered
+        fields on rank 0 and None elsewhere (collective when partitioned)."""
+        m = self.model
+        return m.output_state() if hasattr(m, "output_state") else m
+
     def open_vtk(self, resume: bool = False) -> None:
         """Start (or, on resume, reopen up to the model's time) the VTK series of this run."""
-        if self.out_dir is None or not self.scene.output.vtk:
+        if self.out_dir is None or not self.scene.output.vtk or not self.root:
             return
         from .vtk import CellSeries, FieldSeries
 
         mesh = self.model.grid.mesh
+        if getattr(self.model, "partitioned", False):
+            from .fvm import LatticeMesh
+
+            mesh = LatticeMesh(self.model.grid)  # the whole grid's geometry
         if resume:
             self.vtk = [FieldSeries.resume(self.out_dir, mesh, t_max=self.model.t)]
             if self.scene.kind == "agents":
@@ -265,10 +331,9 @@ class _Run:
             if self.scene.kind == "agents":
                 self.vtk.append(CellSeries(self.out_dir))
 
-    def write_vtk(self) -> None:
+    def write_vtk(self, m) -> None:
         if not self.vtk:
             return
-        m = self.model
         self.vtk[0].write(m.t, vtk_fields(m, self.scene.kind))
         if len(self.vtk) > 1:
             st = m.cells
@@ -278,29 +343,35 @@ class _Run:
                  "ready": st.ready.astype(np.uint8)},
             )  # fmt: skip
 
-    def write_snapshot(self) -> None:
+    def write_snapshot(self, m) -> None:
         """A PNG of the state every ``output.png_every`` (at the output times, from t = 0)."""
         out = self.out_dir
         if out is None or not self.scene.output.png:
             return
-        t, every = self.model.t, self.scene.output.png_every
+        t, every = m.t, self.scene.output.png_every
         k = int(np.floor(t / every + 1e-9))
         if t > 0 and k <= int(np.floor(self.last_snapshot_t / every + 1e-9)):
             return
         (out / "snapshots").mkdir(exist_ok=True)
-        snapshot_png(out / "snapshots" / f"{self.scene.name}_{k:05d}.png", self.scene, self.model)
+        snapshot_png(out / "snapshots" / f"{self.scene.name}_{k:05d}.png", self.scene, m)
         self.last_snapshot_t = t
 
     def sample(self) -> None:
         t1 = time.perf_counter()
-        self.guard(self.model, self.scene.kind)  # before anything of this state is written
-        row = self.sampler(self.model)
+        m = self.view()
+
+        def check_and_measure():
+            self.guard(m, self.scene.kind)  # before anything of this state is written
+            return self.sampler(m)
+
+        row = _on_root(self.comm, check_and_measure)
         t2 = time.perf_counter()
         self.log.write(row)
-        if self.csv is not None:
-            self.csv.write(row)
-        self.write_vtk()
-        self.write_snapshot()
+        if self.root:
+            if self.csv is not None:
+                self.csv.write(row)
+            self.write_vtk(m)
+            self.write_snapshot(m)
         self.timings["sample"] += t2 - t1
         self.timings["write"] += time.perf_counter() - t2
 
@@ -308,7 +379,9 @@ class _Run:
         if self.out_dir is None:
             return
         t1 = time.perf_counter()
-        arrays = self.model.checkpoint_arrays()
+        arrays = self.model.checkpoint_arrays()  # None on ranks other than 0
+        if arrays is None:
+            return
         arrays.update(
             run_k=np.int64(self.k),
             run_i=np.int64(self.i),
@@ -328,6 +401,7 @@ class _Run:
         model, times = self.model, self.times
         bar = _progress(self.scene.t_end, self.progress, self.scene.name, initial=model.t)
         every_ckpt = self.scene.output.checkpoint_every
+        partitioned = getattr(model, "partitioned", False)
         try:
             with _stop_on_signals() as flag:
                 while self.k < len(times):
@@ -339,10 +413,13 @@ class _Run:
                         try:
                             model.step(h)
                         except (ValueError, FloatingPointError, ZeroDivisionError):
-                            self.guard(model, self.scene.kind)  # names what broke, if it can
+                            if not partitioned:  # the guard is collective when partitioned
+                                self.guard(model, self.scene.kind)  # names what broke
                             raise
                         self.i += 1
                         bar.update(h)
+                        if partitioned:  # a signal reaches the ranks at different steps
+                            flag["stop"] = bool(self.comm.allreduce(int(flag["stop"])))
                         if flag["stop"] and self.i < n:
                             self.timings["step"] += time.perf_counter() - t1
                             self.checkpoint()
@@ -373,16 +450,19 @@ class _Run:
         scene, model, out_dir = self.scene, self.model, self.out_dir
         if out_dir is not None:
             t1 = time.perf_counter()
-            _final_outputs(out_dir, scene, model, observables)
+            view = self.view()
+            if self.root:
+                _final_outputs(out_dir, scene, view, observables)
             self.timings["write"] += time.perf_counter() - t1
         wall = time.perf_counter() - t_start
-        if out_dir is not None:
+        if out_dir is not None and self.root:
             meta = {
                 "scene": scene.name,
                 "seed": scene.seed,
                 "dt": scene.dt,
                 "steps": model.steps,
                 "grid_cells": model.grid.n_cells,
+                "mpi_ranks": self.comm.size,
                 "solver": {
                     "backend": getattr(model, "backend", "fipy"),
                     "linear_solver": _solver_description(model),
@@ -395,7 +475,7 @@ class _Run:
                 "versions": _versions(),
             }
             atomic_write_text(out_dir / "run.json", json.dumps(meta, indent=2) + "\n")
-        return RunResult(scene, observables, model, out_dir, wall, self.timings)
+        return RunResult(scene, observables, model, out_dir, wall, self.timings, self.comm.rank)
 
 
 def run(
@@ -429,11 +509,16 @@ def run(
     t_start = time.perf_counter()
     if not isinstance(scene, Scene):
         scene = load_scene(scene)
-    out_dir = prepare_out(out, overwrite) if out is not None else None
-    if out_dir is not None:
-        atomic_write_text(out_dir / "scene.toml", scene.to_toml())
-    r = _Run(scene, out_dir, progress)
-    if out_dir is not None:
+    comm = _communicator(scene)
+
+    def prepare():
+        path = prepare_out(out, overwrite)
+        atomic_write_text(path / "scene.toml", scene.to_toml())
+        return path
+
+    out_dir = _on_root(comm, prepare) if out is not None else None
+    r = _Run(scene, out_dir, progress, comm)
+    if out_dir is not None and r.root:
         r.csv = CsvWriter(out_dir / "observables.csv", r.sampler.columns)
     r.open_vtk()
     r.sample()
@@ -476,7 +561,7 @@ def resume(out: str | os.PathLike, progress: bool | None = None) -> RunResult:
     except tomllib.TOMLDecodeError as exc:
         raise SceneError(str(scene_file), f"is not valid TOML: {exc}") from None
     scene = scene_from_dict(data, name=name)
-    r = _Run(scene, out_dir, progress)
+    r = _Run(scene, out_dir, progress, _communicator(scene))
     try:
         r.model.restore(arrays)
     except (KeyError, ValueError) as exc:
@@ -494,9 +579,11 @@ def resume(out: str | os.PathLike, progress: bool | None = None) -> RunResult:
         raise SceneError(str(csv_path), "holds fewer rows than the checkpoint recorded")
     for j in range(rows):
         r.log.write({c: old[c][j] for c in r.sampler.columns})
-    lines = csv_path.read_text(encoding="utf-8").splitlines(keepends=True)
-    atomic_write_text(csv_path, "".join(lines[: rows + 1]))  # header + the rows kept, verbatim
-    r.csv = CsvWriter(csv_path, r.sampler.columns, append=True)
+    r.comm.Barrier()  # every rank has read the file before rank 0 rewrites it
+    if r.root:
+        lines = csv_path.read_text(encoding="utf-8").splitlines(keepends=True)
+        atomic_write_text(csv_path, "".join(lines[: rows + 1]))  # header + the rows kept
+        r.csv = CsvWriter(csv_path, r.sampler.columns, append=True)
     r.open_vtk(resume=True)
     r.loop()
     return r.finish(t_start)

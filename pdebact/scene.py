@@ -49,7 +49,10 @@ OUTPUT_SCHEMA = {
 
 SOLVER_SCHEMA = {
     "backend": Param(
-        "str", default="auto", choices=("auto", "fipy", "spectral"), doc="solver layer (see docs)"
+        "str",
+        default="auto",
+        choices=("auto", "fipy", "spectral", "petsc"),
+        doc="solver layer; petsc: FiPy's PETSc suite, one grid over MPI ranks",
     ),
     "method": Param(
         "str", default="auto", choices=("auto", "lu", "cg"), doc="linear solver (see the docs)"
@@ -400,8 +403,13 @@ def scene_from_dict(
         raise SceneError("scene.dt", f"is longer than scene.t_end ({dt} > {t_end})")
 
     if kind == "continuum":
-        _check_continuum(domain, initial, check_memory)
+        _check_continuum(domain, initial, check_memory, solver, effects)
     else:
+        if solver["backend"] == "petsc":
+            raise SceneError(
+                "solver.backend",
+                '"petsc" splits continuum scenes over MPI ranks; agent scenes run in one process',
+            )
         _check_agents(domain, initial, effects)
 
     return Scene(
@@ -419,21 +427,49 @@ def scene_from_dict(
     )
 
 
-def _check_continuum(domain: dict, initial: dict, check_memory: bool) -> None:
+def _check_continuum(
+    domain: dict, initial: dict, check_memory: bool, solver: dict, effects: dict
+) -> None:
     if domain["boundary"] == "periodic-x" and domain["nx"] < 3:
         raise SceneError("domain.nx", "a periodic-x grid needs at least 3 cells across")
     if not 0.0 <= initial["b"] <= domain["Ly"]:
         raise SceneError("initial.b", f"must lie inside the domain, 0 <= b <= Ly = {domain['Ly']}")
+    ranks = 1
+    if solver["backend"] == "petsc":
+        _check_petsc(effects)
+        from .mpi import launched_ranks
+
+        ranks = launched_ranks()
     ncells = domain["nx"] * domain["ny"]
     if check_memory:
-        need = ncells * FIPY_BYTES_PER_CELL
+        need = ncells * FIPY_BYTES_PER_CELL / ranks
         have = _memory_available()
         if need > have:
+            per = f" per rank ({ranks} ranks)" if ranks > 1 else ""
             raise SceneError(
                 "domain",
-                f"a {domain['nx']}x{domain['ny']} grid needs about {need / 2**30:.1f} GiB "
+                f"a {domain['nx']}x{domain['ny']} grid needs about {need / 2**30:.1f} GiB{per} "
                 f"with the FiPy solver, but {have / 2**30:.1f} GiB is available",
             )
+
+
+def _check_petsc(effects: dict) -> None:
+    """What ``solver.backend = "petsc"`` needs: petsc4py, and noise keyed by cell id."""
+    import importlib.util
+
+    if importlib.util.find_spec("petsc4py") is None:
+        raise SceneError(
+            "solver.backend",
+            '"petsc" needs petsc4py (FiPy\'s PETSc suite), which is not installed here; '
+            "docs/scale-out.md says how to get it",
+        )
+    noise = effects.get("noise")
+    if noise is not None and noise.get("generator", "sequential") != "keyed":
+        raise SceneError(
+            "effects.noise.generator",
+            'must be "keyed" with solver.backend = "petsc" (each rank draws its cells\' noise '
+            "from streams keyed by global cell id, so the run does not depend on the ranks)",
+        )
 
 
 def _check_agents(domain: dict, initial: dict, effects: dict) -> None:

@@ -43,10 +43,16 @@ class Transfer:
 
 @dataclass(frozen=True)
 class DemographicNoise:
-    r"""Noise :math:`\mu\sqrt{\rho_B c}\,\eta` moved from c to :math:`\rho_B` (Dornic step)."""
+    r"""Noise :math:`\mu\sqrt{\rho_B c}\,\eta` moved from c to :math:`\rho_B` (Dornic step).
+
+    ``generator``: ``"sequential"`` draws from one numpy Generator over the active cells
+    (`pdebact.noise`); ``"keyed"`` makes every draw a function of (seed, step, global cell id)
+    (`pdebact.keyed_noise`), so a run split over MPI ranks does not depend on their number.
+    """
 
     mu: float
     scaling: str = "lattice"
+    generator: str = "sequential"
 
 
 @dataclass

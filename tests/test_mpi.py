@@ -2,7 +2,8 @@
 
 Always: an in-process fake communicator (one thread per rank, mpi4py's lower-case semantics,
 objects copied through pickle as MPI would). When mpi4py and a matching ``mpiexec`` are
-installed: a real ``mpiexec -n 2`` run of ``python -m pdebact.mpi_check`` compared with P = 1.
+installed: a real ``mpiexec -n 2`` run of ``python -m pdebact.mpi_check`` compared with P = 1
+(its FiPy/PETSc variant is in test_mpi_run.py).
 """
 
 from __future__ import annotations
@@ -76,6 +77,13 @@ class FakeComm:
         val = _copy(self.w.box)
         self.w.barrier.wait()
         return val
+
+    def allgather(self, obj):
+        self.w.slots[self.rank] = _copy(obj)
+        self.w.barrier.wait()
+        res = [_copy(o) for o in self.w.slots]
+        self.w.barrier.wait()
+        return res
 
     def allreduce(self, obj, op=None):
         self.w.slots[self.rank] = _copy(obj)
@@ -383,16 +391,3 @@ def test_fipy_check_runs_serially():
     assert not np.array_equal(rb, rb0.reshape(-1))
     (rb2, c2), _ = fipy_check(7, 5, 2, 3)
     np.testing.assert_array_equal(rb2, rb)
-
-
-@pytest.mark.slow
-def test_mpiexec_fipy_petsc_two_ranks_agree(tmp_path):
-    """FiPy's PETSc suite on 2 ranks + keyed noise equals 1 rank to the solver tolerance."""
-    pytest.importorskip("petsc4py", reason="petsc4py is not installed (see docs/scale-out.md)")
-    mpiexec, env = _working_mpiexec()
-    env["FIPY_SOLVERS"] = "petsc"
-    args = ["--fipy", "--ny", "21", "--nx", "13", "--steps", "4", "--seed", "5"]
-    rb1, c1 = _mpi_check(mpiexec, env, 1, tmp_path / "f1.npz", *args)
-    rb2, c2 = _mpi_check(mpiexec, env, 2, tmp_path / "f2.npz", *args)
-    np.testing.assert_allclose(rb2, rb1, rtol=0, atol=1e-10)
-    np.testing.assert_allclose(c2, c1, rtol=0, atol=1e-10)
