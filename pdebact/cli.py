@@ -107,18 +107,34 @@ def _scene_for_run(args: argparse.Namespace):
 
     overrides = list(args.overrides)
     if args.solver is not None:
-        if args.solver == "petsc":
-            base = load_scene(args.scene, overrides=overrides, check_memory=False)
+        if args.solver == "petsc":  # read the noise of the scene as it is, then key it
+            probe = [*overrides, 'solver.backend="fipy"']
+            base = load_scene(args.scene, overrides=probe, check_memory=False)
             if "noise" in base.effects and base.effects.noise.generator != "keyed":
                 overrides.append('effects.noise.generator="keyed"')
         overrides.append(f'solver.backend="{args.solver}"')
     return load_scene(args.scene, overrides=overrides)
 
 
+def _refuse_unsplit_ranks(scene) -> None:
+    """Under ``mpiexec -n P`` (P > 1) only a partitioned scene may run: any other would run
+    whole on every rank, into the same files."""
+    from .mpi import launched_ranks
+
+    ranks = launched_ranks()
+    if ranks > 1 and scene.solver.backend != "petsc":
+        raise SceneError(
+            "solver.backend",
+            f'this process is one of {ranks} MPI ranks, but only "petsc" splits a scene over '
+            "ranks (pdebact run SCENE --solver petsc)",
+        )
+
+
 def _cmd_run(args: argparse.Namespace) -> int:
     from .runner import run
 
     scene = _scene_for_run(args)
+    _refuse_unsplit_ranks(scene)
     out = args.out
     if out is None:
         out = Path("runs") / f"{scene.name}-{time.strftime('%Y%m%d-%H%M%S')}"
@@ -133,28 +149,58 @@ def _cmd_run(args: argparse.Namespace) -> int:
 
 def _cmd_resume(args: argparse.Namespace) -> int:
     from .runner import resume
+    from .scene import load_scene
+
+    scene_file = Path(args.out) / "scene.toml"
+    if scene_file.is_file():
+        _refuse_unsplit_ranks(load_scene(scene_file, check_memory=False))
 
     _summary(resume(args.out, progress=False if args.no_progress else None))
     return 0
 
 
+def _mpi_world_size() -> int:
+    """The size of MPI's world if this process has started MPI (mpi4py imported), else 1."""
+    mod = sys.modules.get("mpi4py.MPI")
+    if mod is None or not mod.Is_initialized() or mod.Is_finalized():
+        return 1
+    return mod.COMM_WORLD.Get_size()
+
+
+def _fail(code: int, message: str | None, exc: BaseException | None = None) -> int:
+    """Report a failure and return its exit status. In a job of several MPI ranks, an error
+    that every rank has (raised collectively, see `pdebact.runner`) is printed by rank 0 only
+    and ends every rank normally; any other ends the whole job with MPI_Abort, so that no rank
+    is left waiting in a collective for one that has gone."""
+    size = _mpi_world_size()
+    collective = getattr(exc, "collective", False)
+    if size > 1 and collective:
+        from mpi4py import MPI
+
+        if MPI.COMM_WORLD.Get_rank() != 0:
+            return code
+    if message is not None:
+        print(message, file=sys.stderr)
+    if size > 1 and not collective:
+        from mpi4py import MPI
+
+        sys.stderr.flush()
+        MPI.COMM_WORLD.Abort(code)
+    return code
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the ``pdebact`` console script."""
     args = _parser().parse_args(argv)
-    from .mpi import launched_ranks
-
-    if launched_ranks() == 1:
+    try:
         return _main(args)
-    try:  # one of several MPI ranks: an unexpected error must not leave the others waiting
-        return _main(args)
-    except Exception:
+    except Exception as exc:
+        if _mpi_world_size() == 1:
+            raise
         import traceback
 
         traceback.print_exc()
-        from mpi4py import MPI
-
-        MPI.COMM_WORLD.Abort(1)
-        return 1  # pragma: no cover
+        return _fail(1, None, exc)
 
 
 def _main(args: argparse.Namespace) -> int:
@@ -180,19 +226,16 @@ def _main(args: argparse.Namespace) -> int:
     except SceneError as exc:
         if args.debug:
             raise
-        print(f"pdebact: error: {exc}", file=sys.stderr)
-        return 2
+        return _fail(2, f"pdebact: error: {exc}", exc)
     except DivergenceError as exc:
         if args.debug:
             raise
-        print(f"pdebact: diverged: {exc} (the last good checkpoint is kept)", file=sys.stderr)
-        return 3
+        msg = f"pdebact: diverged: {exc} (the last good checkpoint is kept)"
+        return _fail(3, msg, exc)
     except RunInterrupted as exc:
-        print(f"pdebact: {exc}", file=sys.stderr)
-        return 130
+        return _fail(130, f"pdebact: {exc}", exc)
     except KeyboardInterrupt:
-        print("pdebact: interrupted", file=sys.stderr)
-        return 130
+        return _fail(130, "pdebact: interrupted")
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -7,16 +7,16 @@ bookkeeping or its solver classes. The linear solver is chosen in one place,
 
 from __future__ import annotations
 
-import os
 import warnings
 from dataclasses import dataclass
 
 import numpy as np
 
+from .solver_suite import importing_fipy
+
 # FiPy's solver suite is fixed at its first import (`pdebact.solver_suite`): SciPy unless a run
 # asked for PETSc (``solver.backend = "petsc"``) or the user set FIPY_SOLVERS.
-os.environ.setdefault("FIPY_SOLVERS", "scipy")
-with warnings.catch_warnings():
+with importing_fipy(), warnings.catch_warnings():
     # FiPy 4.0.3 imports numpy.core, deprecated in numpy 2: silence that one warning only.
     warnings.filterwarnings("ignore", category=DeprecationWarning)
     import fipy as fp

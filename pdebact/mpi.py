@@ -36,6 +36,7 @@ __all__ = [
     "global_ids",
     "global_sum",
     "launched_ranks",
+    "launched_ranks_here",
     "noise_step",
     "partition",
     "scatter_field",
@@ -109,6 +110,21 @@ def launched_ranks(environ: dict | None = None) -> int:
         if value.strip().isdigit():
             return max(1, int(value))
     return 1
+
+
+#: the number of ranks on this machine: Open MPI's and MPICH's (Hydra) names
+LOCAL_RANK_COUNT_VARIABLES = ("OMPI_COMM_WORLD_LOCAL_SIZE", "MPI_LOCALNRANKS")
+
+
+def launched_ranks_here(environ: dict | None = None) -> int:
+    """How many of the `launched_ranks` run on this machine, from the launcher's environment;
+    all of them when the launcher does not say (the safe guess for a memory estimate)."""
+    env = os.environ if environ is None else environ
+    for name in LOCAL_RANK_COUNT_VARIABLES:
+        value = env.get(name, "")
+        if value.strip().isdigit():
+            return max(1, min(int(value), launched_ranks(env)))
+    return launched_ranks(env)
 
 
 def partition(ny: int, nx: int, nprocs: int, scheme: str = "even") -> list[slice]:

@@ -36,7 +36,7 @@ from typing import Any
 import numpy as np
 
 from .builder import build
-from .errors import DivergenceError, SceneError
+from .errors import SceneError
 from .guard import Guard
 from .observables import ContinuumSampler, bacteria_fraction
 from .pictures import save_colony_png, save_fraction_png, save_observables_plot
@@ -223,34 +223,39 @@ def vtk_fields(model, kind: str) -> dict[str, np.ndarray]:
 def _communicator(scene: Scene):
     """MPI's world for a partitioned run (``solver.backend = "petsc"``), else one rank.
 
-    Refuses, before any work, a run started as one of several MPI ranks that would not be
-    partitioned: each rank would run the whole scene into the same files.
+    For ``"petsc"`` this also makes sure, before any folder is made, that FiPy's PETSc suite
+    can be had (`pdebact.solver_suite.request`).
     """
-    from .mpi import SerialComm, launched_ranks, world
+    from . import solver_suite
+    from .mpi import SerialComm, world
 
-    ranks = launched_ranks()
     if scene.kind == "continuum" and scene.solver.backend == "petsc":
+        solver_suite.request("petsc")
         return world()
-    if ranks > 1:
-        raise SceneError(
-            "solver.backend",
-            f'this process is one of {ranks} MPI ranks, but only "petsc" splits a scene over '
-            "ranks (pdebact run SCENE --solver petsc)",
-        )
     return SerialComm()
 
 
 def _on_root(comm, fn):
-    """Run ``fn`` on rank 0 only; every rank returns its result or raises its SceneError or
-    DivergenceError (so all ranks leave a collective section together)."""
+    """Run ``fn`` on rank 0 only; every rank returns its result or raises its error, so that
+    all ranks leave a collective section together. An error raised this way is marked
+    ``collective`` (every rank has it; `pdebact.cli` reports it once, without MPI_Abort)."""
     result, error = None, None
     if comm.rank == 0:
         try:
             result = fn()
-        except (SceneError, DivergenceError) as exc:
+        except Exception as exc:  # noqa: BLE001 - handed to every rank, re-raised below
             error = exc
-    result, error = comm.bcast((result, error), root=0)
+    if comm.size > 1:
+        if error is not None:
+            import pickle
+
+            try:
+                pickle.dumps(error)
+            except Exception:  # noqa: BLE001 - an error that does not pickle: its message
+                error = RuntimeError(f"{type(error).__name__}: {error}")
+        result, error = comm.bcast((result, error), root=0)
     if error is not None:
+        error.collective = True
         raise error
     return result
 
@@ -271,6 +276,8 @@ def _solver_description(model) -> str:
             "cg": f"PETSc conjugate gradients (FiPy LinearCGSolver), criterion 'initial', "
             f"{ranks} MPI rank(s)",
         }[model.linear_method]
+    if SUITE != "scipy":  # FIPY_SOLVERS set by the user
+        return f"FiPy's {SUITE} suite, {model.linear_method.upper()} solver"
     return {
         "lu": "scipy SuperLU (FiPy LinearLUSolver)",
         "cg": "scipy conjugate gradients (FiPy LinearCGSolver), criterion 'initial'",
@@ -380,6 +387,7 @@ class _Run:
             return
         t1 = time.perf_counter()
         arrays = self.model.checkpoint_arrays()  # None on ranks other than 0
+        self.last_checkpoint_t = self.model.t  # on every rank: the next decision is shared
         if arrays is None:
             return
         arrays.update(
@@ -392,10 +400,14 @@ class _Run:
         with atomic_path(self.out_dir / CHECKPOINT) as tmp:
             with open(tmp, "wb") as fh:
                 np.savez(fh, **arrays)
-        self.last_checkpoint_t = self.model.t
         self.timings["write"] += time.perf_counter() - t1
 
     # -------------------------------------------------------------- loop
+
+    def interrupted(self) -> RunInterrupted:
+        exc = RunInterrupted(self.out_dir, self.model.t)
+        exc.collective = True  # every rank stops at the same step (the stop flag is shared)
+        return exc
 
     def loop(self) -> None:
         model, times = self.model, self.times
@@ -423,7 +435,7 @@ class _Run:
                         if flag["stop"] and self.i < n:
                             self.timings["step"] += time.perf_counter() - t1
                             self.checkpoint()
-                            raise RunInterrupted(self.out_dir, model.t)
+                            raise self.interrupted()
                     self.timings["step"] += time.perf_counter() - t1
                     model.t = float(t_out)
                     bar.n = model.t
@@ -432,6 +444,8 @@ class _Run:
                     self.k += 1
                     self.i = 0
                     done = self.k == len(times)
+                    if partitioned:  # a signal may have come while rank 0 was writing
+                        flag["stop"] = bool(self.comm.allreduce(int(flag["stop"])))
                     if (
                         done
                         or flag["stop"]
@@ -439,7 +453,7 @@ class _Run:
                     ):
                         self.checkpoint()
                     if flag["stop"] and not done:
-                        raise RunInterrupted(self.out_dir, model.t)
+                        raise self.interrupted()
         finally:
             bar.close()
             if self.csv is not None:

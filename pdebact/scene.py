@@ -434,35 +434,28 @@ def _check_continuum(
         raise SceneError("domain.nx", "a periodic-x grid needs at least 3 cells across")
     if not 0.0 <= initial["b"] <= domain["Ly"]:
         raise SceneError("initial.b", f"must lie inside the domain, 0 <= b <= Ly = {domain['Ly']}")
-    ranks = 1
+    share = 1.0  # the part of the grid whose FiPy objects live on this machine
     if solver["backend"] == "petsc":
         _check_petsc(effects)
-        from .mpi import launched_ranks
+        from .mpi import launched_ranks, launched_ranks_here
 
-        ranks = launched_ranks()
+        share = launched_ranks_here() / launched_ranks()
     ncells = domain["nx"] * domain["ny"]
     if check_memory:
-        need = ncells * FIPY_BYTES_PER_CELL / ranks
+        need = ncells * FIPY_BYTES_PER_CELL * share
         have = _memory_available()
         if need > have:
-            per = f" per rank ({ranks} ranks)" if ranks > 1 else ""
+            here = " on this machine (its share of the MPI ranks)" if share < 1 else ""
             raise SceneError(
                 "domain",
-                f"a {domain['nx']}x{domain['ny']} grid needs about {need / 2**30:.1f} GiB{per} "
+                f"a {domain['nx']}x{domain['ny']} grid needs about {need / 2**30:.1f} GiB{here} "
                 f"with the FiPy solver, but {have / 2**30:.1f} GiB is available",
             )
 
 
 def _check_petsc(effects: dict) -> None:
-    """What ``solver.backend = "petsc"`` needs: petsc4py, and noise keyed by cell id."""
-    import importlib.util
-
-    if importlib.util.find_spec("petsc4py") is None:
-        raise SceneError(
-            "solver.backend",
-            '"petsc" needs petsc4py (FiPy\'s PETSc suite), which is not installed here; '
-            "docs/scale-out.md says how to get it",
-        )
+    """What ``solver.backend = "petsc"`` needs of the scene: noise keyed by cell id (whether
+    petsc4py is there is asked when a run starts, `pdebact.solver_suite.request`)."""
     noise = effects.get("noise")
     if noise is not None and noise.get("generator", "sequential") != "keyed":
         raise SceneError(

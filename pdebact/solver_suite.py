@@ -8,19 +8,38 @@ and the communicator of every mesh. pdebact asks for it before FiPy is imported
 * ``"petsc"``: FiPy's PETSc suite; meshes are split over the MPI ranks the process was started
   among (``mpiexec -n P``), one rank being a one-rank run;
 * any other backend: SciPy, so that a serial run is the same on a machine that also has
-  petsc4py (unless ``FIPY_SOLVERS`` is already set).
+  petsc4py (unless ``FIPY_SOLVERS`` is set in the environment).
 
-Nothing here imports FiPy unless it was imported already.
+`pdebact.fvm` imports FiPy inside `importing_fipy`, which sets ``FIPY_SOLVERS`` for that import
+only (child processes keep the environment they would have had). Nothing here imports FiPy.
 """
 
 from __future__ import annotations
 
+import contextlib
 import os
 import sys
 
 from .errors import SceneError
 
-__all__ = ["active", "request"]
+__all__ = ["active", "importing_fipy", "request"]
+
+_wanted: str | None = None  # the suite asked for before FiPy was imported
+
+
+@contextlib.contextmanager
+def importing_fipy():
+    """Around FiPy's first import: ``FIPY_SOLVERS`` = the suite asked for (default: the
+    environment's, else SciPy), restored afterwards."""
+    old = os.environ.get("FIPY_SOLVERS")
+    os.environ["FIPY_SOLVERS"] = _wanted or old or "scipy"
+    try:
+        yield
+    finally:
+        if old is None:
+            os.environ.pop("FIPY_SOLVERS", None)
+        else:
+            os.environ["FIPY_SOLVERS"] = old
 
 
 def active() -> str | None:
@@ -38,18 +57,26 @@ def request(backend: str) -> None:
     Raises
     ------
     SceneError
-        ``backend == "petsc"`` but FiPy was already imported with another suite in this
-        process (the suite cannot change once chosen).
+        ``backend == "petsc"`` but petsc4py does not import, or FiPy was already imported with
+        another suite in this process (the suite cannot change once chosen).
     """
+    global _wanted
     current = active()
-    if backend == "petsc":
-        if current is None:
-            os.environ["FIPY_SOLVERS"] = "petsc"
-        elif current != "petsc":
+    if backend != "petsc":
+        return
+    if current is None:
+        try:
+            import petsc4py.PETSc  # noqa: F401 - initialises PETSc (and MPI) as FiPy would
+        except ImportError as exc:
             raise SceneError(
                 "solver.backend",
-                f'"petsc" needs FiPy\'s PETSc suite, but FiPy was imported with its {current!r} '
-                "suite in this process; run it in a new process (the pdebact command does)",
-            )
-    elif current is None:
-        os.environ.setdefault("FIPY_SOLVERS", "scipy")
+                f'"petsc" needs petsc4py (FiPy\'s PETSc suite), which does not import here '
+                f"({exc}); docs/scale-out.md says how to get it",
+            ) from None
+        _wanted = "petsc"
+    elif current != "petsc":
+        raise SceneError(
+            "solver.backend",
+            f'"petsc" needs FiPy\'s PETSc suite, but FiPy was imported with its {current!r} '
+            "suite in this process; run it in a new process (the pdebact command does)",
+        )

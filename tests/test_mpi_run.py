@@ -23,7 +23,7 @@ import numpy as np
 import pytest
 
 import pdebact
-from pdebact import kernels, mpi
+from pdebact import mpi
 from pdebact.continuum import RankBlock, WholeGrid
 from pdebact.errors import SceneError
 from tests.helpers import small_scene
@@ -52,48 +52,61 @@ def test_launched_ranks_reads_the_launchers_environment():
     assert mpi.launched_ranks({"OMPI_COMM_WORLD_SIZE": "4"}) == 4
     assert mpi.launched_ranks({"PMI_SIZE": "3"}) == 3
     assert mpi.launched_ranks({"PMI_SIZE": "x"}) == 1
+    # ranks on this machine: the launcher's local count, else all of them
+    env = {"OMPI_COMM_WORLD_SIZE": "8", "OMPI_COMM_WORLD_LOCAL_SIZE": "4"}
+    assert mpi.launched_ranks_here(env) == 4
+    assert mpi.launched_ranks_here({"PMI_SIZE": "6", "MPI_LOCALNRANKS": "2"}) == 2
+    assert mpi.launched_ranks_here({"PMI_SIZE": "6"}) == 6
+    assert mpi.launched_ranks_here({}) == 1
 
 
-def test_a_rank_of_several_without_petsc_is_refused_before_any_work(tmp_path, monkeypatch):
+def test_a_rank_of_several_without_petsc_is_refused(tmp_path, monkeypatch, capsys):
+    from pdebact.cli import main
+
     monkeypatch.setenv("PMI_SIZE", "2")
     out = tmp_path / "run"
-    with pytest.raises(SceneError, match=r"solver\.backend: .* one of 2 MPI ranks"):
-        pdebact.run(small_scene(NOISY, n=8), out=out)
+    assert main(["run", "fisher-front", "--out", str(out), "--no-progress"]) == 2
+    assert "solver.backend: this process is one of 2 MPI ranks" in capsys.readouterr().err
     assert not out.exists()
+    assert main(["resume", str(out)]) == 2  # not a run: refused as before
 
 
-def _pretend_petsc4py(monkeypatch):
-    real = importlib.util.find_spec
-    monkeypatch.setattr(
-        importlib.util,
-        "find_spec",
-        lambda name, *a: object() if name == "petsc4py" else real(name, *a),
-    )
-
-
-def test_petsc_backend_needs_petsc4py_keyed_noise_and_a_continuum_scene(monkeypatch):
-    if importlib.util.find_spec("petsc4py") is None:
-        with pytest.raises(SceneError, match=r"solver\.backend: \"petsc\" needs petsc4py"):
-            small_scene(NOISY, n=8, **{"solver.backend": "petsc"})
-    _pretend_petsc4py(monkeypatch)
+def test_petsc_backend_needs_petsc4py_keyed_noise_and_a_continuum_scene(tmp_path):
     with pytest.raises(SceneError, match=r"effects\.noise\.generator: must be \"keyed\""):
         small_scene(NOISY, n=8, **{"solver.backend": "petsc"})
-    sc = keyed(**{"solver.backend": "petsc"})
+    sc = keyed(**{"solver.backend": "petsc"})  # a valid scene, wherever it is read
     assert sc.solver.backend == "petsc"
     with pytest.raises(SceneError, match=r"solver\.backend: .*agent scenes run in one process"):
         pdebact.load_scene("agents-line", overrides=['solver.backend="petsc"'])
+    out = tmp_path / "run"
+    if importlib.util.find_spec("petsc4py") is None:  # asked when a run starts, before any file
+        cmd = [sys.executable, "-m", "pdebact", "run", "fisher-front", "--solver", "petsc"]
+        p = subprocess.run([*cmd, "--out", str(out)], capture_output=True, text=True, timeout=120)
+        assert p.returncode == 2
+        assert p.stderr.startswith('pdebact: error: solver.backend: "petsc" needs petsc4py')
+        assert not out.exists()
+    if "fipy" in sys.modules and "petsc" not in str(sys.modules["fipy"].solvers.solver_suite):
+        with pytest.raises(SceneError, match=r"imported with its 'scipy' suite in this process"):
+            pdebact.run(sc, out=out)  # FiPy's suite cannot change once chosen
+        assert not out.exists()
 
 
-def test_cli_solver_petsc_also_keys_the_noise(monkeypatch):
+def test_cli_solver_petsc_also_keys_the_noise(tmp_path):
     from pdebact.cli import _scene_for_run
 
-    _pretend_petsc4py(monkeypatch)
     ns = argparse.Namespace(scene="snb-front", overrides=["scene.t_end=4"], solver="petsc")
     sc = _scene_for_run(ns)
     assert sc.solver.backend == "petsc" and sc.effects.noise.generator == "keyed"
     assert sc.t_end == 4.0
     ns = argparse.Namespace(scene="fisher-front", overrides=[], solver="fipy")
     assert _scene_for_run(ns).solver.backend == "fipy"
+    # a scene file that asks for petsc with the sequential noise: --solver petsc keys it
+    path = tmp_path / "p.toml"
+    text = small_scene(NOISY, n=8).to_toml()
+    path.write_text(text.replace('backend = "auto"', 'backend = "petsc"'))
+    assert 'backend = "petsc"' in path.read_text()
+    ns = argparse.Namespace(scene=str(path), overrides=[], solver="petsc")
+    assert _scene_for_run(ns).effects.noise.generator == "keyed"
 
 
 def test_scene_errors_survive_pickling():
@@ -202,7 +215,6 @@ def test_rank_blocks_compute_the_whole_grid_step(nprocs):
             np.testing.assert_array_equal(bits(gathered), bits(f))
         else:
             assert gathered is None
-    assert kernels.clip_sum  # the blocks call the same kernels as the serial step
 
 
 # ----------------------------------------------------------------------------------------------
@@ -260,7 +272,8 @@ def petsc():
 
 SMALL = ["snb-front", "--set", "domain.nx=32", "--set", "domain.ny=40", "--set", "domain.Lx=1.25",
          "--set", "domain.Ly=1.5", "--set", "initial.b=0.4", "--set", "output.every=0.5",
-         "--set", "output.vtk=true", "--set", "output.png=false", "--no-progress"]  # fmt: skip
+         "--set", "output.vtk=true", "--set", "output.png=false",
+         "--set", "output.checkpoint_every=1", "--no-progress"]  # fmt: skip
 
 
 def _run(petsc, ranks, out, *args):
@@ -319,22 +332,30 @@ def test_partitioned_run_does_not_depend_on_the_ranks(tmp_path, petsc):
 
 @pytest.mark.slow
 def test_partitioned_resume_continues_bit_for_bit(tmp_path, petsc):
-    """A P = 2 run to t = 1.5, extended to 3 by `pdebact resume`, equals a P = 2 run to 3."""
+    """A P = 2 run to t = 1.5, extended to 3 by `pdebact resume` on 2 ranks, equals a P = 2 run
+    to 3 bit for bit; resumed on 1 rank instead, it agrees to the solver tolerance."""
     args = [*SMALL, "--solver", "petsc"]
     _run(petsc, 2, tmp_path / "full", "run", *args, "--set", "scene.t_end=3")
-    part = tmp_path / "part"
-    _run(petsc, 2, part, "run", *args, "--set", "scene.t_end=1.5")
-    text = (part / "scene.toml").read_text()
-    assert "t_end = 1.5\n" in text
-    (part / "scene.toml").write_text(text.replace("t_end = 1.5\n", "t_end = 3.0\n"))
     python, mpiexec, env = petsc
-    cmd = [mpiexec, "-n", "2", python, "-m", "pdebact", "resume", str(part), "--no-progress"]
-    res = subprocess.run(cmd, capture_output=True, text=True, timeout=600, env=env)
-    assert res.returncode == 0, res.stderr[-3000:]
-    full = (tmp_path / "full" / "observables.csv").read_bytes()
-    assert (part / "observables.csv").read_bytes() == full
-    for x, y in zip(_fields(part)[:2], _fields(tmp_path / "full")[:2], strict=True):
-        np.testing.assert_array_equal(bits(x), bits(y))
+    for ranks in (2, 1):
+        part = tmp_path / f"part{ranks}"
+        _run(petsc, 2, part, "run", *args, "--set", "scene.t_end=1.5")
+        text = (part / "scene.toml").read_text()
+        assert "t_end = 1.5\n" in text
+        (part / "scene.toml").write_text(text.replace("t_end = 1.5\n", "t_end = 3.0\n"))
+        cmd = [mpiexec, "-n", str(ranks), python, "-m", "pdebact", "resume", str(part)]
+        res = subprocess.run([*cmd, "--no-progress"], capture_output=True, text=True,
+                             timeout=600, env=env)  # fmt: skip
+        assert res.returncode == 0, res.stderr[-3000:]
+        full = tmp_path / "full" / "observables.csv"
+        if ranks == 2:
+            assert (part / "observables.csv").read_bytes() == full.read_bytes()
+            for x, y in zip(_fields(part)[:2], _fields(tmp_path / "full")[:2], strict=True):
+                np.testing.assert_array_equal(bits(x), bits(y))
+        else:
+            a = np.loadtxt(part / "observables.csv", delimiter=",", skiprows=1)
+            np.testing.assert_allclose(a, np.loadtxt(full, delimiter=",", skiprows=1),
+                                       rtol=1e-7, atol=1e-9)  # fmt: skip
 
 
 @pytest.mark.slow
