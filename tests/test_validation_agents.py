@@ -96,3 +96,22 @@ def test_comparison_page_reads_the_tables(nutrient, tmp_path):
     # V ∝ √C0 gives local exponents 1/2 exactly
     assert got[("speed exponent d lnV/d lnC0", "sNB")]["measured"] == "0.50; 0.50"
     assert ("roughness at the end vs C0", "agents") in got
+
+
+def test_measures_stop_when_the_colony_fills_the_box():
+    """A front at speed V in a 40 × 400 box until it reaches the edges (A_C = Lx Ly): the speed
+    is measured before the box is full, where the old last-third slope gave less."""
+    Lx, Ly, V = 40.0, 400.0, 3.0
+    t = np.arange(0.0, 90.01, 1.0)
+    area = np.minimum(2 * Lx * (10.0 + V * t), Lx * Ly)
+    o = {"t": t, "covered_area": area, "roughness": 1.0 + 0.01 * t,
+         "n_cells": 10 * t, "cell_density": np.ones_like(t)}  # fmt: skip
+    m = agents_nutrient.member_measures(o, Lx, Ly)
+    t_full = (agents_nutrient.FILL_LIMIT * Ly / 2 - 10.0) / V  # A_C reaches FILL_LIMIT Lx Ly
+    assert m["t_measured"] == pytest.approx(np.ceil(t_full))
+    assert m["speed"] == pytest.approx(V, rel=1e-12)
+    assert m["roughness_slope"] == pytest.approx(0.01, rel=1e-9)
+    assert m["roughness"] == pytest.approx(1.0 + 0.01 * np.ceil(t_full))
+    assert agents_nutrient.late_slope(t, area, 1 / 3) / (2 * Lx) < 0.5 * V  # what it replaces
+    unbounded = dict(o, covered_area=2 * Lx * (10.0 + V * t))  # never fills: the whole run
+    assert agents_nutrient.member_measures(unbounded, Lx, 1e9)["t_measured"] == 90.0

@@ -12,6 +12,11 @@ Rod-shaped cells (Table I parameters, D = 1 µm²/h) grow from the paper's line 
   at the end, the slope of A_C over the last third of the run, against C0 (Fig. 2b) with the
   fit V = α (1 − C*/C0)^{3/4} of Farrell et al. (the paper: C* ≈ 192 at t k_div = 9).
 
+"The end" is ``t_end``, or the first sample at which the colony covers `FILL_LIMIT` of the box
+if that comes earlier: a front that reaches the edge of the box stops, and A_C saturates (in the
+40 × 400 µm box a C0 = 200 colony fills it at ≈ 75 h), so later samples would measure the box,
+not the front. The CSV gives that time as ``t_measured``.
+
 The paper normalises σ_f and V by L_y = 400 µm (and V by k_div); the CSV has both. Ensembles:
 mean ± standard error over seeds.
 
@@ -67,14 +72,24 @@ def late_slope(t: np.ndarray, y: np.ndarray, frac: float) -> float:
     return float(np.polyfit(t[keep], y[keep], 1)[0])
 
 
-def member_measures(o: dict[str, np.ndarray], Lx: float) -> dict[str, float]:
-    t = o["t"]
+#: the fraction of the box covered at which a colony's measurements stop (see the docstring)
+FILL_LIMIT = 0.8
+
+
+def member_measures(o: dict[str, np.ndarray], Lx: float, Ly: float) -> dict[str, float]:
+    """Speed, roughness and its growth rate, cells and density of one member, at "the end":
+    ``t_end`` or the first sample with ``covered_area >= FILL_LIMIT Lx Ly`` (module docstring)."""
+    full = np.flatnonzero(o["covered_area"] >= FILL_LIMIT * Lx * Ly)
+    end = int(full[0]) if full.size else o["t"].size - 1
+    end = max(end, 2)  # at least three samples for the slopes
+    t = o["t"][: end + 1]
     return {
-        "speed": late_slope(t, o["covered_area"], 1 / 3) / (2.0 * Lx),
-        "roughness": float(o["roughness"][-1]),
-        "roughness_slope": late_slope(t, o["roughness"], 1 / 2),
-        "n_cells": float(o["n_cells"][-1]),
-        "cell_density": float(o["cell_density"][-1]),
+        "t_measured": float(t[-1]),
+        "speed": late_slope(t, o["covered_area"][: end + 1], 1 / 3) / (2.0 * Lx),
+        "roughness": float(o["roughness"][end]),
+        "roughness_slope": late_slope(t, o["roughness"][: end + 1], 1 / 2),
+        "n_cells": float(o["n_cells"][end]),
+        "cell_density": float(o["cell_density"][end]),
     }
 
 
@@ -113,7 +128,7 @@ def run(quick: bool = True, out=None, workers: int | None = None, size: str | No
     for p, C0 in enumerate(size["C0"]):
         ms = [m for m in res.members if m.point == p]
         obs = [read_observables(m.path) for m in ms]
-        meas = [member_measures(o, Lx) for o in obs]
+        meas = [member_measures(o, Lx, Ly) for o in obs]
         row = {"C0": C0, "n": len(ms)}
         for k in meas[0]:
             v = np.array([m[k] for m in meas])
