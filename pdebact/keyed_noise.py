@@ -95,6 +95,7 @@ from numba import njit
 from numpy.typing import ArrayLike
 
 from .noise import _check_dt, _check_field, _demographic_frame, _phi  # shared checks
+from .noise import _check_poisson_range as _check_range
 
 __all__ = [
     "GAMMA_J0",
@@ -811,21 +812,5 @@ def keyed_demographic_step(
 
 
 def _check_poisson_range(rb: np.ndarray, c: np.ndarray, s2dt: np.ndarray, who: str) -> None:
-    """Refuse, before anything changes, a Poisson mean m = 2x/(sigma^2 dt) above 2**62.
-
-    Since x = min(u, 1 - u) <= 1/2, m <= 1/(sigma^2 dt): only a tiny sigma^2 dt needs the
-    cell-wise check.
-    """
-    positive = s2dt[s2dt > 0.0]
-    if positive.size == 0 or 1.0 / positive.min() <= MAX_POISSON_MEAN:
-        return
-    active = (rb > 0.0) & (c > 0.0) & (s2dt > 0.0)
-    if not active.any():
-        return
-    s = s2dt if s2dt.size == 1 else s2dt[active]
-    m = 2.0 * np.minimum(rb[active], c[active]) / (rb[active] + c[active]) / s
-    if m.max() > MAX_POISSON_MEAN:
-        raise ValueError(
-            f"{who}: Poisson mean lam*x up to {m.max():.3g} is beyond 2**62; "
-            "the noise is negligible there (sigma^2 dt << x): use a larger sigma or no noise"
-        )
+    """`pdebact.noise`'s check of the Poisson means, with this module's sampler range (2**62)."""
+    _check_range(rb, c, s2dt, who, MAX_POISSON_MEAN, "2**62")

@@ -460,22 +460,30 @@ def _demographic_frame(rho_b, c, sigma, dt, out, who: str, draw) -> tuple[np.nda
 _POISSON_MAX = float(np.iinfo(np.int64).max - 10.0 * np.sqrt(np.iinfo(np.int64).max))
 
 
-def _check_poisson_range(rb: np.ndarray, c: np.ndarray, s2dt: np.ndarray) -> None:
-    """Refuse, before anything changes, a Poisson mean m = 2x/(σ² dt) beyond numpy's range.
+def _check_poisson_range(
+    rb: np.ndarray,
+    c: np.ndarray,
+    s2dt: np.ndarray,
+    who: str = "demographic_step",
+    limit: float = _POISSON_MAX,
+    range_name: str = "numpy's range",
+) -> None:
+    """Refuse, before anything changes, a Poisson mean m = 2x/(σ² dt) above ``limit``.
 
     Since x = min(u, 1 − u) ≤ 1/2, m ≤ 1/(σ² dt): only a tiny σ² dt needs the cell-wise check.
+    ``who`` and ``range_name`` name the step and its sampler's range in the message.
     """
     positive = s2dt[s2dt > 0.0]
-    if positive.size == 0 or 1.0 / positive.min() <= _POISSON_MAX:
+    if positive.size == 0 or 1.0 / positive.min() <= limit:
         return
     active = (rb > 0.0) & (c > 0.0) & (s2dt > 0.0)
     if not active.any():
         return
     s = s2dt if s2dt.size == 1 else s2dt[active]
     m = 2.0 * np.minimum(rb[active], c[active]) / (rb[active] + c[active]) / s
-    if m.max() > _POISSON_MAX:
+    if m.max() > limit:
         raise ValueError(
-            f"demographic_step: Poisson mean lam*x up to {m.max():.3g} is beyond numpy's range; "
+            f"{who}: Poisson mean lam*x up to {m.max():.3g} is beyond {range_name}; "
             "the noise is negligible there (sigma^2 dt << x): use a larger sigma or no noise"
         )
 

@@ -429,3 +429,12 @@ def test_argument_checks():
         kn.keyed_poisson([np.inf], 0, 0, [0])
     with pytest.raises(ValueError, match="n must be"):
         kn.keyed_standard_gamma([-1], 0, 0, [0])
+
+
+def test_poisson_means_beyond_the_samplers_range_are_refused_before_any_change():
+    rb, c = np.array([0.5, 0.0]), np.array([0.5, 1.0])
+    with pytest.raises(ValueError, match=r"^demographic_step: .* beyond numpy's range"):
+        noise.demographic_step(rb, c, 1e-12, 1e-10, np.random.default_rng(1))
+    with pytest.raises(ValueError, match=r"^keyed_demographic_step: .* beyond 2\*\*62"):
+        kn.keyed_demographic_step(rb, c, 1e-12, 1e-10, seed=1, step=0)
+    np.testing.assert_array_equal(rb, [0.5, 0.0])  # untouched
