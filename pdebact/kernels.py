@@ -78,6 +78,20 @@ def _add(s, comp, v):
 
 
 @njit(cache=True)
+def put_minority(rb, cc, i, xs, rho, upper):
+    """Cell i after a Dornic step of its minority fraction: the minority species (c when
+    ``upper``, i.e. u > 1/2, else ρ_B) becomes ``xs ρ``, the majority ``ρ − xs ρ``."""
+    small = xs * rho
+    large = rho - small
+    if upper:
+        rb[i] = large
+        cc[i] = small
+    else:
+        rb[i] = small
+        cc[i] = large
+
+
+@njit(cache=True)
 def total(a):
     """Σ a (1-D), blocked + compensated (see the module docstring)."""
     n = a.size
@@ -508,12 +522,5 @@ def demographic(rb, cc, s2dt, rng):
                 xs = 1.0
         else:
             xs = 0.0
-        small = xs * rho
-        large = rho - small
-        if upper:
-            rb[i] = large
-            cc[i] = small
-        else:
-            rb[i] = small
-            cc[i] = large
+        put_minority(rb, cc, i, xs, rho, upper)
     return active

@@ -94,6 +94,7 @@ import numpy as np
 from numba import njit
 from numpy.typing import ArrayLike
 
+from .kernels import put_minority
 from .noise import _check_dt, _check_field, _demographic_frame, _phi  # shared checks
 from .noise import _check_poisson_range as _check_range
 
@@ -357,14 +358,7 @@ def _demographic_kernel(rb, cc, s2dt, k0, k1, step, gids):
             xs = _gamma1(n, k0, k1, step, glo, ghi) / lam
             if xs > 1.0:
                 xs = 1.0
-        small = xs * rho
-        large = rho - small
-        if upper:
-            rb[i] = large
-            cc[i] = small
-        else:
-            rb[i] = small
-            cc[i] = large
+        put_minority(rb, cc, i, xs, rho, upper)
 
 
 @njit(cache=True)
