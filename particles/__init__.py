@@ -31,7 +31,7 @@ from .grid import (
     interpolate_reference,
 )
 from .growth import divide, grow, grow_lengths, grow_lengths_reference, growth_rate, monod
-from .motion import RelaxInfo, choose_dt, relax, relax_reference, velocities
+from .motion import RelaxInfo, RestState, choose_dt, relax, relax_reference, velocities
 from .neighbours import brute_force_pairs, cell_list_pairs
 from .params import CellParams
 from .state import Box, CellState
@@ -41,6 +41,7 @@ __all__ = [
     "CellParams",
     "CellState",
     "RelaxInfo",
+    "RestState",
     "advance",
     "bilinear_weights",
     "brute_force_pairs",

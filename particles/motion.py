@@ -58,6 +58,47 @@ oscillating around it with amplitude ``max_move d0``; its orientation stays with
 its last two sub-steps. On the dense colony above this halves the sub-steps (772 → 382 per
 0.01 h; the rest are set by the stiffness bound).
 
+Resting cells
+-------------
+Deep inside a starved colony most cells neither grow nor move, yet integrating them costs as much
+as integrating the growing front. With a :class:`RestState` (``relax(..., rest=, grown=)``) a
+*quiet* cell is held in place (like ``held``) for a whole call, and pairs of two held cells are
+not evaluated. Each cell carries a **budget**: the motion (µm) it may still leave out over the
+run, ``params.rest_lag d0`` at the start and never refilled, and its **speed** measured over the
+last call in which it was integrated (net centre displacement plus cap-tip displacement by
+rotation, over the span: a cell chattering about a torque switch has a large ω but no net
+motion). In a call of span T:
+
+1. a cell is *quiet* when its lag ``L = speed T + grown/2`` (``grown``: its length change since
+   the last call, ``inf`` when just born) satisfies ``L <= rest_speed T`` and its budget covers
+   ``L`` plus a reserve of ``REST_RESERVE rest_speed T`` for what its neighbours may push it by;
+2. a quiet cell *rests* when every neighbour (axis distance below ``d0 + skin``) is quiet too:
+   anything near it that changed (grew, was born, moved faster than ``rest_speed``) keeps it
+   integrated;
+3. after the call every resting cell is charged ``L`` plus the displacement of each of its
+   integrated neighbours over the call (an upper estimate of how far they would have carried
+   it). If a charge exceeds the budget the call is redone from its start with those cells
+   integrated (``info.redos``; after :data:`MAX_REDOS` with every cell), so an accepted call
+   never overdraws a budget. A call in which an integrated cell moved further than the skin
+   (it could have reached a resting cell that was not its neighbour) is redone too.
+
+So the motion a cell leaves out over the whole run is at most ``rest_lag d0`` (default
+``0.01 d0``, the ``max_move`` of one sub-step) to first order in T. The colony is not the fully
+integrated one to that accuracy everywhere: what resting leaves out perturbs the integrated
+cells, and a jammed colony amplifies perturbations like any other (1e-6 µm on one cell of a
+starved 200-rod strip grows to 1e-2 µm in 4 h; halving ``max_move`` and ``safety`` changes it by
+3e-2 µm, and by 0.4 µm once cells divide). ``tests/test_agents.py`` checks that resting changes
+such a colony by less than ``rest_lag d0`` and less than a tenth of what halving the step does.
+
+Measured on a starved C0 = 10 colony (2874 cells at 300 h, 12 sub-steps per 0.01 h): the
+interior rests at 1e-5–1e-3 µm/h; with ``rest_speed`` 1e-4 µm/h 28% of the cells rest and a call
+takes 17% less time, with 1e-3 58% rest and 43% less; with no cell resting the bookkeeping costs
+3%. In the agents-paper colony at 90 h (32 003 cells) the starved interior is *not* at rest: it is
+compacted inwards by the growing rim at 0.02–0.09 µm/h (coherently, over 0.1 h as over 0.01 h)
+and only 1% of the cells move slower than 0.01 µm/h, so resting saves nothing there; its cost
+is the stiffness bound (264 of 277 sub-steps per 0.01 h, set by interior contacts of up to
+0.45 µm overlap).
+
 Neighbour list
 --------------
 Inside :func:`relax` a Verlet list of pairs whose axis distance is below ``d0 + skin`` is built
@@ -72,7 +113,7 @@ whole sub-step loop runs inside one numba function and allocates nothing per sub
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numba
 import numpy as np
@@ -89,6 +130,7 @@ from .state import Box, CellState
 
 __all__ = [
     "RelaxInfo",
+    "RestState",
     "choose_dt",
     "relax",
     "relax_reference",
@@ -117,6 +159,11 @@ class RelaxInfo:
     limits : tuple of int
         How many sub-steps were set by each bound: (end of the span, centre displacement,
         tip rotation, stiffness).
+    resting : int
+        Cells held at rest in the accepted call (with ``budget``).
+    redos : int
+        Calls redone because a resting cell went over its budget (or a cell moved further than
+        the skin); ``redo_steps`` sub-steps were spent in them, on top of ``n_steps``.
     """
 
     t: float
@@ -127,6 +174,42 @@ class RelaxInfo:
     dt_min: float
     dt_max: float
     limits: tuple[int, int, int, int] = (0, 0, 0, 0)
+    resting: int = 0
+    redos: int = 0
+    redo_steps: int = 0
+
+
+@dataclass
+class RestState:
+    """What resting cells carry from one :func:`relax` call to the next (module docstring).
+
+    Attributes
+    ----------
+    budget : ndarray of float64, shape (n,)
+        Motion (µm) each cell may still leave out by resting; starts at ``rest_lag d0``.
+    speed : ndarray of float64, shape (n,)
+        Each cell's speed (µm/h): centre displacement plus cap-tip displacement by rotation over
+        the last call in which it was integrated, divided by that call's span; ``inf`` before
+        it was first measured.
+    """
+
+    budget: np.ndarray
+    speed: np.ndarray
+
+    @classmethod
+    def fresh(cls, n: int, params: CellParams) -> RestState:
+        """Full budgets ``params.rest_lag d0`` and unmeasured speeds for ``n`` cells."""
+        return cls(np.full(int(n), params.rest_lag * params.d0), np.full(int(n), np.inf))
+
+    def divided(self, mothers: np.ndarray) -> None:
+        """Follow :func:`particles.divide`: the slots ``mothers`` (ascending) now hold first
+        daughters and their second daughters were appended in that order. A daughter inherits
+        its mother's budget (its position carries the mother's error); its speed is unmeasured.
+        """
+        mothers = np.asarray(mothers, np.int64)
+        self.budget = np.concatenate([self.budget, self.budget[mothers]])
+        self.speed[mothers] = np.inf
+        self.speed = np.concatenate([self.speed, np.full(mothers.size, np.inf)])
 
 
 def velocities(
@@ -175,6 +258,13 @@ def choose_dt(vx, vy, omega, length, lam, params: CellParams, t_remaining: float
 #: growth factor per sub-step of the rotation bound of a cell in chatter (halved at each flip)
 CAP_GROWTH = 1.2
 
+#: redos of a call that wake only the cells over budget; the next one integrates every cell
+MAX_REDOS = 3
+
+#: a quiet cell rests only while its budget also covers this many calls' worth of quiet motion
+#: (``rest_speed t_span``) of its neighbours, which it is charged at the end of the call
+REST_RESERVE = 4.0
+
 
 @numba.njit(cache=True, inline="always")
 def _wrap(v, L):
@@ -188,17 +278,23 @@ def _wrap(v, L):
 
 @numba.njit(cache=True)
 def _rebuild(
-    wx, wy, wth, ux, uy, half, ileff, wheld, wprev, lastd, cap, perm, tmp, itmp, Lx, Ly,
+    wx, wy, wth, ux, uy, half, ileff, wheld, wprev, lastd, cap, track, perm, tmp, itmp, Lx, Ly,
     cutoff, d0, skin, pi, pj,
 ):  # fmt: skip
     """Sort the working arrays by bin (memory locality) and build the Verlet list on them.
 
-    Pairs of two held cells (``wheld`` > 0 both), which cannot move each other, are dropped.
+    ``track`` is a 2D array of further per-cell columns (``track[k]``) sorted along. Pairs of two
+    held cells (``wheld`` > 0 both), which cannot move each other, are dropped.
     """
     n = wx.size
     nbx = max(1, int(np.floor(Lx / cutoff)))
     nby = max(1, int(np.floor(Ly / cutoff)))
     start, order = _bin_sort(wx, wy, n, Lx, Ly, nbx, nby)
+    for k in range(track.shape[0]):
+        col = track[k]
+        for a in range(n):
+            tmp[a] = col[order[a]]
+        col[:] = tmp
     for arr in (wx, wy, wth, ux, uy, half, ileff, wheld, wprev, lastd, cap):
         for a in range(n):
             tmp[a] = arr[order[a]]
@@ -219,18 +315,99 @@ def _rebuild(
 
 
 @numba.njit(cache=True)
+def _moving(wheld, act):
+    """Collect the cells that are not held into ``act`` (in order); return their number."""
+    m = 0
+    for i in range(wheld.size):
+        if wheld[i] == 0.0:
+            act[m] = i
+            m += 1
+    return m
+
+
+#: rows of the ``track`` array of the kernel (per-cell columns sorted along with the cells)
+_BUDGET, _GROWN, _WAKE, _REST, _TX, _TY, _TTH, _SPEED = range(8)
+
+
+@numba.njit(cache=True)
+def _decide_rest(wheld, track, pi, pj, npairs, t_span, perm, rest_speed):
+    """Choose the cells held at rest for this call (see "Resting cells"); mark them in ``wheld``.
+
+    Drops the pairs of two held cells and returns ``(npairs, n_rest, hold_a, hold_b)``: the
+    (original) indices of every pair of a resting cell and an integrated one, for the check at
+    the end of the call.
+    """
+    n = wheld.size
+    quiet = np.zeros(n, dtype=np.int8)
+    allowed = rest_speed * t_span
+    for i in range(n):
+        if wheld[i] > 0.0:
+            quiet[i] = 1  # held by the caller: never moves, never charged
+            continue
+        if track[_WAKE, i] > 0.0:
+            continue
+        lag = track[_SPEED, i] * t_span + 0.5 * track[_GROWN, i]
+        if lag <= allowed and lag + REST_RESERVE * allowed <= track[_BUDGET, i]:
+            quiet[i] = 1
+    near = np.zeros(n, dtype=np.int8)  # has a neighbour that is not quiet
+    for k in range(npairs):
+        a = pi[k]
+        b = pj[k]
+        if quiet[a] == 0:
+            near[b] = 1
+        if quiet[b] == 0:
+            near[a] = 1
+    n_rest = 0
+    for i in range(n):
+        if quiet[i] == 1 and near[i] == 0 and wheld[i] == 0.0:
+            track[_REST, i] = 1.0
+            wheld[i] = 1.0
+            n_rest += 1
+    n_link = 0
+    for k in range(npairs):
+        if (track[_REST, pi[k]] > 0.0) != (track[_REST, pj[k]] > 0.0):
+            n_link += 1
+    hold_a = np.empty(n_link, dtype=np.int64)
+    hold_b = np.empty(n_link, dtype=np.int64)
+    kept = 0
+    m = 0
+    for k in range(npairs):
+        a = pi[k]
+        b = pj[k]
+        ra = track[_REST, a] > 0.0
+        rb = track[_REST, b] > 0.0
+        if ra != rb:
+            # resting cell first; the other one is integrated unless the caller holds it
+            hold_a[m] = perm[a] if ra else perm[b]
+            hold_b[m] = perm[b] if ra else perm[a]
+            m += 1
+        if wheld[a] == 0.0 or wheld[b] == 0.0:
+            pi[kept] = a
+            pj[kept] = b
+            kept += 1
+    return kept, n_rest, hold_a, hold_b
+
+
+@numba.njit(cache=True)
 def _relax_kernel(
-    x, y, theta, length, held, n, Lx, Ly, d0, E, zeta, max_move, safety, skin, t_span, max_steps
-):
+    x, y, theta, length, held, n, Lx, Ly, d0, E, zeta, max_move, safety, skin, t_span, max_steps,
+    budget, speed, grown, wake, fail, rest_speed,
+):  # fmt: skip
     """Integrate the overdamped mechanics of cells ``0..n-1`` in place (see module docstring).
 
     Cells with ``held > 0`` do not move (they push the others). Works on bin-sorted copies
     (re-sorted at every neighbour-list rebuild) and writes the result back in the original
-    order. Returns ``(t, n_steps, n_rebuilds, max_overlap, final_overlap, dt_min, dt_max, limits)``.
+    order. With ``budget`` of size n ("Resting cells"), quiet cells are held too and charged,
+    ``wake`` forces cells to be integrated, and a call whose check fails sets ``fail`` on the
+    failing cells and leaves ``x, y, theta, budget`` untouched. Returns ``(t, n_steps,
+    n_rebuilds, max_overlap, final_overlap, dt_min, dt_max, limits, n_rest, status)`` with
+    status 0 (accepted), 1 (a resting cell over its budget) or 2 (a cell moved more than the
+    skin: redo without resting cells).
     """
     r0 = 0.5 * d0
     step = max_move * d0
     izeta = 1.0 / zeta
+    rest = budget.size == n and n > 0
     wx = np.empty(n)
     wy = np.empty(n)
     wth = np.empty(n)
@@ -252,6 +429,7 @@ def _relax_kernel(
     wprev = np.zeros(n)  # ω at the previous sub-step (rad/h)
     lastd = np.zeros(n)  # |Δθ| taken at the previous sub-step (rad)
     cap = np.full(n, -1.0)  # bound on |Δθ| per sub-step of a cell in chatter (-1: none)
+    track = np.zeros((8 if rest else 0, n))
     lmax = 0.0
     for i in range(n):
         wheld[i] = held[i]
@@ -265,11 +443,16 @@ def _relax_kernel(
         perm[i] = i
         if length[i] > lmax:
             lmax = length[i]
+        if rest:
+            track[_BUDGET, i] = budget[i]
+            track[_GROWN, i] = grown[i]
+            track[_WAKE, i] = wake[i]
+            track[_SPEED, i] = speed[i]
     cutoff = lmax + d0 + skin
     pi = np.empty(max(16, 4 * n), dtype=np.int64)
     pj = np.empty(max(16, 4 * n), dtype=np.int64)
     pi, pj, npairs = _rebuild(
-        wx, wy, wth, ux, uy, half, ileff, wheld, wprev, lastd, cap, perm, tmp, itmp, Lx,
+        wx, wy, wth, ux, uy, half, ileff, wheld, wprev, lastd, cap, track, perm, tmp, itmp, Lx,
         Ly, cutoff, d0, skin, pi, pj,
     )  # fmt: skip
     n_rebuilds = 1
@@ -280,6 +463,15 @@ def _relax_kernel(
     dt_min = np.inf
     dt_max = 0.0
     limits = np.zeros(4, dtype=np.int64)
+    n_rest = 0
+    act = np.empty(n, dtype=np.int64)  # the cells that move (not held), in working order
+    n_act = -1  # -1: to be collected
+    hold_a = np.empty(0, dtype=np.int64)
+    hold_b = np.empty(0, dtype=np.int64)
+    if rest:
+        npairs, n_rest, hold_a, hold_b = _decide_rest(
+            wheld, track, pi, pj, npairs, t_span, perm, rest_speed
+        )
     while t < t_span and n_steps < max_steps:
         hmax, nc = _pair_forces(
             wx, wy, ux, uy, half, ileff, pi, pj, npairs, Lx, Ly, d0, E, zeta, fx, fy, tau, lam, True
@@ -295,21 +487,18 @@ def _relax_kernel(
             limits[0] += 1
             t = t_span
             break
+        if n_act < 0:
+            n_act = _moving(wheld, act)
         vmax2 = 0.0
         wmax = 0.0
         lammax = 0.0
-        for i in range(n):
+        for q in range(n_act):
+            i = act[q]
             il = ileff[i]
             mob = izeta * il  # 1/(ζ l)
             vx = fx[i] * mob
             vy = fy[i] * mob
             w = 12.0 * tau[i] * mob * il * il
-            if wheld[i] > 0.0:  # held in place
-                fx[i] = 0.0
-                fy[i] = 0.0
-                tau[i] = 0.0
-                lam[i] = 0.0
-                continue
             fx[i] = vx
             fy[i] = vy
             tau[i] = w
@@ -356,13 +545,11 @@ def _relax_kernel(
             dt_max = dt
         m1 = 0.0
         m2 = 0.0
-        for i in range(n):
+        for q in range(n_act):
+            i = act[q]
             vx = fx[i]
             vy = fy[i]
             w = tau[i]
-            fx[i] = 0.0
-            fy[i] = 0.0
-            tau[i] = 0.0
             if vx != 0.0 or vy != 0.0 or w != 0.0:
                 ddx = vx * dt
                 ddy = vy * dt
@@ -378,28 +565,47 @@ def _relax_kernel(
                     ux[i] = np.cos(th)
                     uy[i] = np.sin(th)
                     ath[i] += dth
+                    if rest:
+                        track[_TTH, i] += dth
                 ax[i] += ddx
                 ay[i] += ddy
+                if rest:
+                    track[_TX, i] += ddx
+                    track[_TY, i] += ddy
             disp = np.sqrt(ax[i] * ax[i] + ay[i] * ay[i]) + half[i] * abs(ath[i])
             if disp > m1:
                 m2 = m1
                 m1 = disp
             elif disp > m2:
                 m2 = disp
+        # held cells collected forces from their moving neighbours: clear every cell
+        fx[:] = 0.0
+        fy[:] = 0.0
+        tau[:] = 0.0
+        lam[:] = 0.0
         if last:
             t = t_span
         else:
             t += dt
         if m1 + m2 > skin and t < t_span and n_steps < max_steps:
             pi, pj, npairs = _rebuild(
-                wx, wy, wth, ux, uy, half, ileff, wheld, wprev, lastd, cap, perm, tmp, itmp,
-                Lx, Ly, cutoff, d0, skin, pi, pj,
+                wx, wy, wth, ux, uy, half, ileff, wheld, wprev, lastd, cap, track, perm, tmp,
+                itmp, Lx, Ly, cutoff, d0, skin, pi, pj,
             )  # fmt: skip
             n_rebuilds += 1
+            n_act = -1  # the cells were re-sorted
             for i in range(n):
                 ax[i] = 0.0
                 ay[i] = 0.0
                 ath[i] = 0.0
+    status = 0
+    if rest:
+        status = _charge_rest(track, half, r0, perm, hold_a, hold_b, t, skin, wheld, fail, n_rest)
+        if status != 0:
+            return t, n_steps, n_rebuilds, hmax_all, hmax, 0.0, 0.0, limits, n_rest, status
+        for a in range(n):
+            budget[perm[a]] = track[_BUDGET, a]
+            speed[perm[a]] = track[_SPEED, a]
     for a in range(n):
         i = perm[a]
         x[i] = wx[a]
@@ -407,7 +613,48 @@ def _relax_kernel(
         theta[i] = wth[a]
     if dt_min == np.inf:
         dt_min = 0.0
-    return t, n_steps, n_rebuilds, hmax_all, hmax, dt_min, dt_max, limits
+    return t, n_steps, n_rebuilds, hmax_all, hmax, dt_min, dt_max, limits, n_rest, status
+
+
+@numba.njit(cache=True)
+def _charge_rest(track, half, r0, perm, hold_a, hold_b, t, skin, wheld, fail, n_rest):
+    """The check at the end of a call with resting cells ("Resting cells"); returns the status.
+
+    Measures the speed of every integrated cell (its displacement over the call / t) and charges
+    every resting cell ``speed t + grown/2 + Σ`` (displacement of its integrated neighbours over
+    the call) against its budget. Status 1 marks the cells over budget in ``fail``; status 2 says
+    an integrated cell moved more than ``skin`` (it may have reached a resting cell that was not
+    its neighbour). ``track`` is only used when the status is 0.
+    """
+    n = half.size
+    inv = np.empty(n, dtype=np.int64)
+    disp = np.zeros(n)
+    for a in range(n):
+        inv[perm[a]] = a
+        if track[_REST, a] == 0.0 and wheld[a] == 0.0:
+            d = np.sqrt(track[_TX, a] ** 2 + track[_TY, a] ** 2)
+            d += (half[a] + r0) * abs(track[_TTH, a])
+            if d > skin and n_rest > 0:
+                return 2
+            disp[a] = d
+            if t > 0.0:
+                track[_SPEED, a] = d / t  # measured over this call (resting cells keep theirs)
+    charge = np.zeros(n)
+    for a in range(n):
+        if track[_REST, a] > 0.0:
+            charge[a] = track[_SPEED, a] * t + 0.5 * track[_GROWN, a]
+    for m in range(hold_a.size):
+        charge[inv[hold_a[m]]] += disp[inv[hold_b[m]]]
+    status = 0
+    for a in range(n):
+        if track[_REST, a] > 0.0 and charge[a] > track[_BUDGET, a]:
+            fail[perm[a]] = 1.0
+            status = 1
+    if status == 0:
+        for a in range(n):
+            if track[_REST, a] > 0.0:
+                track[_BUDGET, a] -= charge[a]
+    return status
 
 
 def _check_box(state: CellState, params: CellParams, box: Box) -> float:
@@ -430,6 +677,8 @@ def relax(
     *,
     max_steps: int | None = None,
     held: np.ndarray | None = None,
+    rest: RestState | None = None,
+    grown: np.ndarray | None = None,
 ) -> tuple[CellState, RelaxInfo]:
     """Integrate the overdamped mechanics over ``t_span`` hours by adaptive Euler sub-steps.
 
@@ -449,50 +698,84 @@ def relax(
     held : ndarray of bool, optional
         Cells held in place (walls, obstacles, fixtures in tests): they push the others but do not
         move; pairs of two held cells are not evaluated. Default: none.
+    rest : RestState, optional
+        Turns on resting cells (module docstring, "Resting cells"): quiet cells are held and
+        charged what they would have moved against their budgets; updated in place. Start with
+        :meth:`RestState.fresh`. Default: every cell is integrated.
+    grown : ndarray of float64, optional
+        With ``rest``: each cell's length change (µm) since the last call; ``inf`` for a cell
+        that was just born. Default zeros.
 
     Returns
     -------
     state : CellState
         The same object, positions (wrapped into the box) and orientations updated.
     info : RelaxInfo
-        Number of sub-steps and rebuilds, overlaps, step sizes.
+        Number of sub-steps and rebuilds, overlaps, step sizes, resting cells.
     """
     if not t_span >= 0:
         raise ValueError(f"t_span must be >= 0, got {t_span}")
     ms = np.iinfo(np.int64).max if max_steps is None else int(max_steps)
-    hold = _check_held(held, state.n)
-    if state.n == 0 or t_span == 0 or ms <= 0:
+    n = state.n
+    hold = _check_held(held, n)
+    budget, speed, grown = _check_rest(rest, grown, n)
+    if n == 0 or t_span == 0 or ms <= 0:
         return state, RelaxInfo(0.0, 0, 0, 0.0, 0.0, 0.0, 0.0)
     skin = _check_box(state, params, box)
-    out = _relax_kernel(
-        state._x,
-        state._y,
-        state._theta,
-        state._length,
-        hold,
-        state.n,
-        box.Lx,
-        box.Ly,
-        params.d0,
-        params.E,
-        params.zeta,
-        params.max_move,
-        params.safety,
-        skin,
-        float(t_span),
-        ms,
-    )
-    t, n_steps, n_rebuilds, hmax_all, hmax, dt_min, dt_max, limits = out
-    return state, RelaxInfo(
-        float(t),
-        int(n_steps),
-        int(n_rebuilds),
-        float(hmax_all),
-        float(hmax),
-        float(dt_min),
-        float(dt_max),
-        tuple(int(v) for v in limits),
-    )
+
+    def attempt(wake, fail):
+        out = _relax_kernel(
+            state._x, state._y, state._theta, state._length, hold, n, box.Lx, box.Ly,
+            params.d0, params.E, params.zeta, params.max_move, params.safety, skin,
+            float(t_span), ms, budget, speed, grown, wake, fail, params.rest_speed,
+        )  # fmt: skip
+        t, n_steps, n_rebuilds, hmax_all, hmax, dt_min, dt_max, limits, n_rest, status = out
+        info = RelaxInfo(
+            float(t), int(n_steps), int(n_rebuilds), float(hmax_all), float(hmax),
+            float(dt_min), float(dt_max), tuple(int(v) for v in limits), int(n_rest),
+        )  # fmt: skip
+        return int(status), info
+
+    return state, _until_accepted(attempt, budget.size)
+
+
+def _until_accepted(attempt, n: int) -> RelaxInfo:
+    """Run ``attempt(wake, fail) -> (status, info)`` until a call is accepted (status 0).
+
+    Status 1 (a resting cell over its budget, marked in ``fail``) wakes those cells, up to
+    :data:`MAX_REDOS` times; status 2 (a cell moved further than the skin), or one redo too many,
+    integrates every cell. Returns the accepted call's info with the redos counted.
+    """
+    wake = np.zeros(n)
+    fail = np.zeros(n)
+    redos = redo_steps = 0
+    while True:
+        status, info = attempt(wake, fail)
+        if status == 0:
+            return replace(info, redos=redos, redo_steps=redo_steps)
+        redos += 1
+        redo_steps += info.n_steps
+        if status == 1 and redos < MAX_REDOS:
+            wake[fail > 0] = 1.0
+            fail[:] = 0.0
+        else:
+            wake[:] = 1.0
+
+
+def _check_rest(rest, grown, n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``(budget, speed, grown)`` as the kernel takes them (empty: every cell integrated)."""
+    if rest is None:
+        if grown is not None:
+            raise ValueError("grown is given without rest")
+        return np.zeros(0), np.zeros(0), np.zeros(0)
+    for name in ("budget", "speed"):
+        a = getattr(rest, name)
+        if not (isinstance(a, np.ndarray) and a.dtype == np.float64 and a.shape == (n,)):
+            raise ValueError(f"rest.{name} must be a float64 array of shape ({n},)")
+    g = np.zeros(n) if grown is None else np.asarray(grown, np.float64)
+    if g.shape != (n,) or np.any(g < 0) or np.any(np.isnan(g)):
+        raise ValueError(f"grown must be a non-negative array of shape ({n},)")
+    return rest.budget, rest.speed, g
 
 
 def _check_held(held, n: int) -> np.ndarray:
@@ -513,17 +796,83 @@ def relax_reference(
     *,
     max_steps: int | None = None,
     held: np.ndarray | None = None,
+    rest: RestState | None = None,
+    grown: np.ndarray | None = None,
 ) -> tuple[CellState, RelaxInfo]:
     """Plain numpy reference of :func:`relax` (brute-force pairs every sub-step, no Verlet list).
 
-    Same step rule, update and ``held`` semantics; for testing on small colonies. Donates
-    ``state`` like :func:`relax`.
+    Same step rule, update, ``held`` semantics and resting cells (``rest``, ``grown``); for
+    testing on small colonies. Donates ``state`` like :func:`relax`.
     """
     ms = np.iinfo(np.int64).max if max_steps is None else int(max_steps)
-    held = _check_held(held, state.n) > 0
-    if state.n == 0 or t_span == 0 or ms <= 0:
+    n = state.n
+    user = _check_held(held, n) > 0
+    budget, speed, grown = _check_rest(rest, grown, n)
+    if n == 0 or t_span == 0 or ms <= 0:
         return state, RelaxInfo(0.0, 0, 0, 0.0, 0.0, 0.0, 0.0)
-    _check_box(state, params, box)
+    skin = _check_box(state, params, box)
+    state.x[:], state.y[:] = box.wrap(state.x, state.y)
+    if budget.size == 0:
+        return state, _relax_reference_loop(state, params, box, t_span, ms, user)
+    start = state.copy()
+
+    def attempt(wake, fail):
+        trial = start.copy()
+        resting, links = _rest_reference(trial, params, box, skin, t_span, user, wake, rest, grown)
+        info = _relax_reference_loop(trial, params, box, t_span, ms, user | resting)
+        info = replace(info, resting=int(resting.sum()))
+        dx, dy = box.min_image(trial.x - start.x, trial.y - start.y)
+        disp = np.hypot(dx, dy) + (0.5 * start.length + params.r0) * np.abs(
+            trial.theta - start.theta
+        )
+        disp = np.where(user | resting, 0.0, disp)
+        charge = np.where(resting, speed * info.t + 0.5 * grown, 0.0)
+        np.add.at(charge, links[0], disp[links[1]])
+        over = resting & (charge > budget)
+        status = 2 if resting.any() and disp.max() > skin else (1 if over.any() else 0)
+        fail[:] = over
+        if status == 0:
+            budget[resting] -= charge[resting]
+            measured = ~(user | resting)
+            if info.t > 0:
+                speed[measured] = disp[measured] / info.t
+            state.x[:], state.y[:], state.theta[:] = trial.x, trial.y, trial.theta
+        return status, info
+
+    return state, _until_accepted(attempt, n)
+
+
+def _rest_reference(state, params, box, skin, t_span, user, wake, rest, grown):
+    """Numpy version of the kernel's choice of resting cells (module docstring).
+
+    Returns ``(resting, links)``: the resting cells and the pairs ``(resting, other)`` of
+    neighbours (axis distance below ``d0 + skin``).
+    """
+    x, y, th, ln = state.x, state.y, state.theta, state.length
+    d0 = params.d0
+    i, j = brute_force_pairs(x, y, box, float(ln.max()) + d0 + skin)
+    keep = ~(user[i] & user[j])
+    i, j = i[keep], j[keep]
+    r = segment_closest_reference(
+        x[i], y[i], th[i], ln[i], x[j], y[j], th[j], ln[j], box.Lx, box.Ly
+    )[4]
+    near = r < d0 + skin
+    i, j = i[near], j[near]
+    lag = rest.speed * t_span + 0.5 * grown
+    allowed = params.rest_speed * t_span
+    quiet = user | ((wake == 0) & (lag <= allowed) & (lag + REST_RESERVE * allowed <= rest.budget))
+    loud = np.zeros(state.n, bool)
+    loud[j[~quiet[i]]] = True
+    loud[i[~quiet[j]]] = True
+    resting = quiet & ~loud & ~user
+    cross = resting[i] != resting[j]
+    a = np.where(resting[i], i, j)[cross]
+    b = np.where(resting[i], j, i)[cross]
+    return resting, (a, b)
+
+
+def _relax_reference_loop(state, params, box, t_span, ms, held) -> RelaxInfo:
+    """The sub-step loop of :func:`relax_reference` with the cells ``held`` in place."""
     d0, E = params.d0, params.E
     cutoff = float(state.length.max()) + d0
     state.x[:], state.y[:] = box.wrap(state.x, state.y)
@@ -575,6 +924,4 @@ def relax_reference(
         state.y[:] = np.where(moving, yn, y)
         state.theta[:] = th + dth
         t = t_span if dt >= remaining else t + dt
-    return state, RelaxInfo(
-        float(t), n_steps, n_steps, hmax_all, hmax, float(min(dts)), float(max(dts))
-    )
+    return RelaxInfo(float(t), n_steps, n_steps, hmax_all, hmax, float(min(dts)), float(max(dts)))

@@ -56,6 +56,15 @@ class CellParams:
     skin : float
         Verlet skin (µm): a pair is kept in the contact list while its segment distance is below
         ``d0 + skin``; the list is rebuilt when cells have moved enough to invalidate it.
+    rest_lag : float
+        Resting cells (``motion``, "Resting cells"): the most motion each cell may have left out
+        over a whole run by not being integrated while it is quiet, as a fraction of ``d0``
+        (dimensionless, >= 0). Default 0.01, the same as ``max_move``: what resting leaves out is
+        at most one sub-step's move. 0 integrates every cell always.
+    rest_speed : float
+        A cell is quiet when it would move (centre plus cap tip by rotation) and grow (half its
+        length change) by less than this per hour (µm/h, > 0). Default 1e-4: a quiet cell takes
+        at least ``rest_lag d0 / rest_speed`` = 100 h to use up its allowance.
     """
 
     d0: float = 1.0
@@ -68,6 +77,8 @@ class CellParams:
     max_move: float = 0.01
     safety: float = 1.0
     skin: float = 0.3
+    rest_lag: float = 0.01
+    rest_speed: float = 1e-4
 
     def __post_init__(self) -> None:
         for name in self.__dataclass_fields__:
@@ -97,6 +108,10 @@ class CellParams:
             raise ValueError(f"safety must be in (0, 2), got {self.safety}")
         if self.skin < 0:
             raise ValueError(f"skin must be >= 0, got {self.skin}")
+        if self.rest_lag < 0:
+            raise ValueError(f"rest_lag must be >= 0 (fraction of d0), got {self.rest_lag}")
+        if self.rest_speed <= 0:
+            raise ValueError(f"rest_speed must be > 0 (µm/h), got {self.rest_speed}")
 
     @property
     def r0(self) -> float:

@@ -76,7 +76,20 @@ def cell_params(scene: Scene, spec: AgentSpec) -> particles.CellParams:
         zeta=m.get("zeta", 200.0),
         max_move=m.get("max_move", 0.01),
         safety=m.get("safety", 1.0),
+        rest_lag=m.get("rest_lag", 0.01),
+        rest_speed=_rest_speed(scene, m.get("rest_lag", 0.01), m.get("rest_speed", "auto")),
     )
+
+
+def _rest_speed(scene: Scene, rest_lag: float, value: float | str) -> float:
+    """``effects.mechanics.rest_speed`` (µm/h); "auto" spends the allowance evenly over the run.
+
+    A cell that rests at this speed for the whole of ``scene.t_end`` leaves out exactly
+    ``rest_lag d0``.
+    """
+    if value != "auto":
+        return float(value)
+    return max(rest_lag, 1e-12) * scene.initial.d0 / scene.t_end
 
 
 def inoculum(scene: Scene, rng: np.random.Generator) -> particles.CellState:
@@ -129,6 +142,11 @@ class AgentModel:
         self.steps = 0
         self.mechanics_substeps = 0
         self.max_overlap = 0.0
+        # resting cells (`particles.relax`): budgets and measured speeds; None: off
+        self._rest = None
+        if spec.mechanics is not None and self.params.rest_lag > 0:
+            self._rest = particles.RestState.fresh(self.cells.n, self.params)
+        self.resting = 0  # cells held at rest in the last mechanics call
         self.linear_method = "cg" if scene.solver.method == "auto" else scene.solver.method
         self.backend = "fipy"
         self.nutrient = None
@@ -214,6 +232,7 @@ class AgentModel:
             "consumed": np.float64(self.consumed),
             "substeps": np.int64(self.mechanics_substeps),
             "rng_state": np.str_(json.dumps(self._rng.bit_generator.state)),
+            **self._rest_arrays(),
         }
 
     def restore(self, arrays: Mapping[str, np.ndarray]) -> None:
@@ -231,19 +250,42 @@ class AgentModel:
         self.consumed = float(arrays["consumed"])
         self.mechanics_substeps = int(arrays["substeps"])
         self._rng.bit_generator.state = json.loads(str(arrays["rng_state"]))
+        if self._rest is not None:
+            n = self.cells.n
+            if "rest_budget" in arrays:
+                self._rest = particles.RestState(
+                    np.array(arrays["rest_budget"], np.float64),
+                    np.array(arrays["rest_speed"], np.float64),
+                )
+            else:  # a checkpoint written without resting cells: start them afresh
+                self._rest = particles.RestState.fresh(n, self.params)
+            if self._rest.budget.shape != (n,) or self._rest.speed.shape != (n,):
+                raise ValueError(f"rest_budget/rest_speed do not have the {n} cells' shape")
+
+    def _rest_arrays(self) -> dict[str, np.ndarray]:
+        if self._rest is None:
+            return {}
+        return {"rest_budget": self._rest.budget.copy(), "rest_speed": self._rest.speed.copy()}
 
     # ------------------------------------------------------------------ stepping
 
     def step(self, dt: float) -> None:
         """One coupling step of length ``dt`` hours (order in the module docstring)."""
         spec, g = self.spec, self.grid
+        before = None
         if spec.growth is not None and self.cells.n:
+            if self._rest is not None:
+                before = (self.cells.n, self.cells.length.copy(), self.cells.id.copy())
             particles.grow(self.cells, self.c_at_cells(), self.params, dt)
             self.cells, _ = particles.divide(self.cells, self.params, self.box, dt, self._rng)
         if spec.mechanics is not None and self.cells.n:
-            self.cells, info = particles.relax(self.cells, self.params, self.box, dt)
-            self.mechanics_substeps += info.n_steps
+            rest = {}
+            if self._rest is not None:
+                rest = {"rest": self._rest, "grown": self._grown_since(before)}
+            self.cells, info = particles.relax(self.cells, self.params, self.box, dt, **rest)
+            self.mechanics_substeps += info.n_steps + info.redo_steps
             self.max_overlap = info.final_overlap
+            self.resting = info.resting
         if self.nutrient is not None:
             c_old = self.c
             old_total = c_old.sum()
@@ -264,6 +306,24 @@ class AgentModel:
                 self.consumed += float((weights * c_new).sum() * g.cell_volume)
         self.t += dt
         self.steps += 1
+
+    def _grown_since(self, before) -> np.ndarray:
+        """Each cell's length change over growth and division (``inf`` for a daughter).
+
+        ``before`` is ``(n, length, id)`` from before growth (None: nothing grew). The resting
+        state follows the divisions (`particles.RestState.divided`): the mothers' slots are
+        those whose id changed.
+        """
+        st = self.cells
+        if before is None:
+            return np.zeros(st.n)
+        n0, length0, id0 = before
+        kept = st.id[:n0] == id0
+        if st.n > n0:
+            self._rest.divided(np.flatnonzero(~kept))
+        grown = np.full(st.n, np.inf)
+        grown[:n0] = np.where(kept, np.abs(st.length[:n0] - length0), np.inf)
+        return grown
 
     def advance(self, t_target: float, dt: float | None = None, on_step=None) -> None:
         """Step to ``t_target`` exactly, in equal steps no longer than ``dt`` (scene dt)."""

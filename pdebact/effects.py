@@ -162,7 +162,9 @@ class Mechanics(Effect):
 
     :math:`F = E d_0^{1/2} h^{3/2}` between the closest points of the axes (overlap h),
     :math:`\dot{\bm r} = \bm F/(\zeta l)`, :math:`\omega = 12\tau/(\zeta l^3)`; adaptive explicit
-    sub-steps that move no cell more than ``max_move`` × d0.
+    sub-steps that move no cell more than ``max_move`` × d0. Quiet cells (starved, jammed) are
+    held while what they would have moved stays within ``rest_lag`` × d0 over the run
+    (`particles.motion`, "Resting cells").
     """
 
     name = "mechanics"
@@ -178,6 +180,18 @@ class Mechanics(Effect):
             default=1.0,
             bound="positive",
             doc="stiffness bound of the step, Λ dt ≤ safety < 2",
+        ),
+        "rest_lag": Param(
+            "float",
+            default=0.01,
+            bound="nonnegative",
+            doc="motion a quiet cell may leave out over the run, fraction of d0 (0: none)",
+        ),
+        "rest_speed": Param(
+            "float|auto",
+            default="auto",
+            bound="positive",
+            doc='speed below which a cell is quiet, µm/h ("auto": rest_lag d0 / t_end)',
         ),
     }
 

@@ -196,3 +196,67 @@ def test_agent_run_writes_outputs_and_resumes_bit_for_bit(tmp_path):
     assert (out / "final_cells.csv").read_bytes() == (
         tmp_path / "ref" / "final_cells.csv"
     ).read_bytes()
+
+
+def starved_strip():
+    """A relaxed strip of 200 rods on a poor plate (C0 = 0.5): the interior is soon starved and
+    creeps slowly; ten rods are about to be ready to divide. Returns (cells, box sides)."""
+    import particles
+    from particles.bench import dense_colony
+
+    st, box = dense_colony(200, squeeze=0.03, seed=5, fill=0.5)
+    st, _ = particles.relax(st, particles.CellParams(), box, 1.0)
+    st.length[::20] = 2.95
+    cells = [list(map(float, row)) for row in zip(st.x, st.y, st.theta, st.length, strict=True)]
+    return cells, (box.Lx, box.Ly)
+
+
+def cell_lag(a, b, box):
+    """Centre displacement plus cap-tip displacement by rotation between two colonies (µm)."""
+    dx, dy = box.min_image(a.x - b.x, a.y - b.y)
+    return np.hypot(dx, dy) + np.abs(a.theta - b.theta) * (0.5 * a.length + 0.5)
+
+
+def test_resting_cells_leave_the_colony_as_integrated():
+    """Issue #6 item 4: quiet cells are not integrated until something near them changes, and
+    the colony is the one with every cell integrated (same seed) within the mechanics tolerance:
+    within the allowance rest_lag d0, and far inside what halving the mechanics step changes."""
+    cells, L = starved_strip()
+    effects = {
+        "growth": {"k_div": 1.0},
+        "mechanics": {},
+        "consumption": {},
+        "nutrient_diffusion": {},
+    }
+
+    def run(t_end=4.0, **overrides):
+        sc = agent_scene(
+            effects, cells=cells, C0=0.5, L=L, n=(int(L[0]), int(L[1])), t_end=t_end, **overrides
+        )
+        m = pdebact.build(sc)
+        m.resting_seen = []
+        m.advance(t_end, on_step=lambda *a: m.resting_seen.append(m.resting))
+        return m
+
+    full = run(**{"effects.mechanics.rest_lag": 0.0})
+    fine = run(
+        **{
+            "effects.mechanics.rest_lag": 0.0,
+            "effects.mechanics.max_move": 0.005,
+            "effects.mechanics.safety": 0.5,
+        }
+    )
+    rest = run(**{"effects.mechanics.rest_speed": 0.01})
+    assert full.cells.n > 200 and np.array_equal(rest.cells.id, full.cells.id)  # same divisions
+    assert full.resting_seen == [0] * 400 and max(rest.resting_seen) > 40
+    allowance = rest.params.rest_lag * rest.params.d0
+    assert 0 <= rest._rest.budget.min() < 0.1 * allowance  # some cells spent nearly all of it
+    lag = cell_lag(rest.cells, full.cells, full.box).max()
+    assert 0 < lag <= allowance
+    assert lag < 0.1 * cell_lag(fine.cells, full.cells, full.box).max()
+    # the resting state is part of the checkpoint: a restart continues bit for bit
+    half = run(t_end=2.0, **{"effects.mechanics.rest_speed": 0.01})
+    again = pdebact.build(half.scene)
+    again.restore(half.checkpoint_arrays())
+    again.advance(4.0)
+    assert again.cells.equals(rest.cells) and np.array_equal(again._rest.budget, rest._rest.budget)

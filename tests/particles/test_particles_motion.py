@@ -9,6 +9,7 @@ from particles import (
     Box,
     CellParams,
     CellState,
+    RestState,
     brute_force_pairs,
     contact_forces,
     contact_stiffness,
@@ -264,3 +265,131 @@ def test_held_cells_push_but_do_not_move():
     assert ia.n_steps == ib.n_steps
     with pytest.raises(ValueError, match="held must be a boolean array"):
         relax(st.copy(), P, box, 1e-3, held=np.array([0, 1, 1]))
+
+
+# ---------------------------------------------------------------------- resting cells
+
+
+def gapped_lattice_with_grown_core():
+    """A lattice of rods (sides 0.1 d0, tips 0.3 d0 apart: no contact) around a core that grew.
+
+    The eight core rods grew by 0.5 µm into their row neighbours: they push, and the push
+    spreads outwards; the rest of the lattice is exactly still until it arrives.
+    """
+    st, box = dense_colony(400, squeeze=-0.1, seed=3, fill=0.9)
+    core = np.hypot(st.x - box.Lx / 2, st.y - box.Ly / 2) < 3.0
+    st.length[core] += 0.5
+    return st, box, np.where(core, 0.5, 0.0)
+
+
+def creeping_strip():
+    """A compressed strip relaxed for 1 h: every cell still creeps (0.05–1.4 µm/h)."""
+    st, box = dense_colony(300, squeeze=0.05, seed=3)
+    st, _ = relax(st, P, box, 1.0)
+    return st, box
+
+
+def lag(a, b, box):
+    """Centre displacement plus cap-tip displacement by rotation between two states (µm)."""
+    dx, dy = box.min_image(a.x - b.x, a.y - b.y)
+    return np.hypot(dx, dy) + np.abs(a.theta - b.theta) * (0.5 * a.length + P.r0)
+
+
+def run_calls(relax_fn, st, p, box, calls, rest=None, grown=None):
+    """``calls`` relax calls of 0.01 h (``grown`` passed to the first); returns state and infos."""
+    infos = []
+    for k in range(calls):
+        g = grown if (k == 0 and rest is not None) else None
+        st, info = relax_fn(st, p, box, 0.01, rest=rest, grown=g)
+        infos.append(info)
+    return st, infos
+
+
+def test_resting_kernel_matches_numpy_reference():
+    st, box, grown = gapped_lattice_with_grown_core()
+    ra, rb = RestState.fresh(st.n, P), RestState.fresh(st.n, P)
+    a, ia = run_calls(relax, st.copy(), P, box, 3, ra, grown)
+    b, ib = run_calls(relax_reference, st.copy(), P, box, 3, rb, grown)
+    assert ia[0].resting == 0  # nothing measured yet: every cell is integrated once
+    assert [i.resting for i in ia] == [i.resting for i in ib] and ia[-1].resting > 100
+    assert [i.n_steps for i in ia] == [i.n_steps for i in ib]
+    assert [i.redos for i in ia] == [i.redos for i in ib]
+    for k in ("x", "y", "theta"):
+        np.testing.assert_allclose(getattr(a, k), getattr(b, k), rtol=0, atol=1e-9)
+    # a budget is charged the displacements (centre plus tip) of its up to ~10 neighbours, each
+    # agreeing to the 1e-9 of the positions; a measured speed is a displacement / 0.01 h
+    np.testing.assert_allclose(ra.budget, rb.budget, rtol=0, atol=2e-8)
+    np.testing.assert_allclose(ra.speed, rb.speed, rtol=0, atol=1e-7)
+    # the resting cells did not move in the last call; the core did
+    before, _ = run_calls(relax, st.copy(), P, box, 2, RestState.fresh(st.n, P), grown)
+    still = (a.x == before.x) & (a.y == before.y) & (a.theta == before.theta)
+    assert still.sum() >= ia[-1].resting
+    assert lag(a, st, box)[grown > 0].max() > 1e-3
+
+
+def test_cells_that_leave_out_nothing_rest_exactly():
+    """With a vanishing rest speed only cells that did not move at all, with nothing moving
+    near them, rest, and the run is the fully integrated one bit for bit."""
+    st, box, grown = gapped_lattice_with_grown_core()
+    p = CellParams(rest_speed=1e-300)
+    rest = RestState(np.full(st.n, 1e-290), np.full(st.n, np.inf))
+    s1, infos = run_calls(relax, st.copy(), p, box, 10, rest, grown)
+    s2, _ = run_calls(relax, st.copy(), p, box, 10)
+    assert min(i.resting for i in infos[1:]) > 100
+    for k in ("x", "y", "theta"):
+        np.testing.assert_array_equal(getattr(s1, k), getattr(s2, k))
+    np.testing.assert_array_equal(rest.budget, 1e-290)
+
+
+def test_the_budget_bounds_what_resting_leaves_out():
+    """Over 30 calls of a creeping strip, no cell strays from the fully integrated one by more
+    than its allowance ``rest_lag d0``, though the allowance is nearly used up."""
+    st, box = creeping_strip()
+    p = CellParams(rest_speed=0.1)
+    rest = RestState.fresh(st.n, p)
+    s1, infos = run_calls(relax, st.copy(), p, box, 30, rest)
+    s2, _ = run_calls(relax, st.copy(), p, box, 30)
+    allowance = p.rest_lag * p.d0
+    assert sum(i.resting for i in infos) > 0
+    assert rest.budget.min() >= 0 and rest.budget.min() < 0.1 * allowance  # nearly all spent
+    assert lag(s1, s2, box).max() <= allowance
+
+
+def test_a_resting_cell_over_its_budget_is_redone():
+    """A cell of the still lattice is shoved into its row neighbour: it pushes its integrated
+    neighbours into cells that chose to rest, whose budgets cannot cover that, so the call is
+    redone with them integrated, in the kernel and the reference alike."""
+    st, box, grown = gapped_lattice_with_grown_core()
+    ra = RestState.fresh(st.n, P)
+    st, _ = relax(st, P, box, 0.01, rest=ra, grown=grown)  # measures the speeds
+    far = int(np.argmax(np.hypot(st.x - box.Lx / 2, st.y - box.Ly / 2)))
+    st.x[far] = (st.x[far] + 0.6) % box.Lx  # the tips were 0.3 apart: now 0.3 overlap
+    ra.speed[far] = np.inf  # moved by hand: unmeasured
+    rb = RestState(ra.budget.copy(), ra.speed.copy())
+    a, ia = relax(st.copy(), P, box, 0.01, rest=ra)
+    b, ib = relax_reference(st.copy(), P, box, 0.01, rest=rb)
+    assert ia.redos == ib.redos >= 1 and ia.resting == ib.resting > 100
+    assert ia.redo_steps > 0 and ra.budget.min() >= 0
+    np.testing.assert_allclose(ra.budget, rb.budget, rtol=0, atol=2e-8)
+    for k in ("x", "y", "theta"):
+        np.testing.assert_allclose(getattr(a, k), getattr(b, k), rtol=0, atol=1e-9)
+
+
+def test_rest_state_follows_division():
+    rest = RestState(np.array([0.01, 0.002, 0.005]), np.array([1e-4, 2e-4, 3e-4]))
+    rest.divided(np.array([0, 2]))
+    np.testing.assert_array_equal(rest.budget, [0.01, 0.002, 0.005, 0.01, 0.005])
+    np.testing.assert_array_equal(rest.speed, [np.inf, 2e-4, np.inf, np.inf, np.inf])
+
+
+def test_resting_inputs_are_checked():
+    st, box, grown = gapped_lattice_with_grown_core()
+    bad = RestState(np.full(st.n, 0.01, np.float32), np.zeros(st.n))
+    with pytest.raises(ValueError, match="rest.budget must be a float64 array"):
+        relax(st.copy(), P, box, 0.01, rest=bad)
+    with pytest.raises(ValueError, match="grown must be a non-negative array"):
+        relax(st.copy(), P, box, 0.01, rest=RestState.fresh(st.n, P), grown=-grown)
+    with pytest.raises(ValueError, match="grown is given without rest"):
+        relax(st.copy(), P, box, 0.01, grown=grown)
+    with pytest.raises(ValueError, match="rest_speed must be > 0"):
+        CellParams(rest_speed=0.0)
