@@ -79,8 +79,9 @@ motion). In a call of span T:
    integrated neighbours over the call (an upper estimate of how far they would have carried
    it). If a charge exceeds the budget the call is redone from its start with those cells
    integrated (``info.redos``; after :data:`MAX_REDOS` with every cell), so an accepted call
-   never overdraws a budget. A call in which an integrated cell moved further than the skin
-   (it could have reached a resting cell that was not its neighbour) is redone too.
+   never overdraws a budget. An integrated cell that was not a neighbour of a resting cell at
+   the start but touches it at the end (it moved further than the skin) is charged to it too.
+   Integrated cells always feel resting cells: only pairs of two held cells are left out.
 
 So the motion a cell leaves out over the whole run is at most ``rest_lag d0`` (default
 ``0.01 d0``, the ``max_move`` of one sub-step) to first order in T. The colony is not the fully
@@ -90,14 +91,18 @@ starved 200-rod strip grows to 1e-2 µm in 4 h; halving ``max_move`` and ``safet
 3e-2 µm, and by 0.4 µm once cells divide). ``tests/test_agents.py`` checks that resting changes
 such a colony by less than ``rest_lag d0`` and less than a tenth of what halving the step does.
 
-Measured on a starved C0 = 10 colony (2874 cells at 300 h, 12 sub-steps per 0.01 h): the
-interior rests at 1e-5–1e-3 µm/h; with ``rest_speed`` 1e-4 µm/h 28% of the cells rest and a call
-takes 17% less time, with 1e-3 58% rest and 43% less; with no cell resting the bookkeeping costs
-3%. In the agents-paper colony at 90 h (32 003 cells) the starved interior is *not* at rest: it is
-compacted inwards by the growing rim at 0.02–0.09 µm/h (coherently, over 0.1 h as over 0.01 h)
-and only 1% of the cells move slower than 0.01 µm/h, so resting saves nothing there; its cost
-is the stiffness bound (264 of 277 sub-steps per 0.01 h, set by interior contacts of up to
-0.45 µm overlap).
+Measured on a starved C0 = 10 colony (2874 cells at 300 h, 12 sub-steps per 0.01 h;
+``python -m validation.resting RUN``): its interior moves at 1e-5–1e-3 µm/h; with ``rest_speed``
+3.3e-5 µm/h (``"auto"`` for a 300 h run) 12% of the cells rest and a call takes 4% less time,
+with 1e-4 28% rest and 16% less, with 1e-3 58% and 39% less; with no cell resting the
+bookkeeping costs 4%. A budget lasts ``rest_lag d0 / speed``: at 1e-3 µm/h the resting cells
+fall from 1587 to 929 over 20 h as budgets run out.
+
+In the agents-paper colony at 90 h (32 003 cells) the starved interior is *not* at rest: the
+growing rim compacts it inwards at 0.02–0.09 µm/h (coherently, over 0.1 h as over 0.01 h), and
+only 1% of the cells move slower than 0.01 µm/h; at most 100 cells rest (rest_speed 1e-2), so
+resting saves nothing there. Its cost is the stiffness bound (264 of 277 sub-steps per 0.01 h,
+set by interior contacts of up to 0.45 µm overlap).
 
 Neighbour list
 --------------
@@ -123,7 +128,7 @@ from .forces import (
     contact_forces_reference,
     contact_stiffness_reference,
 )
-from .geometry import segment_closest_reference
+from .geometry import closest_offset, min_image_wrapped, segment_closest_reference
 from .neighbours import _bin_sort, _sorted_pairs, brute_force_pairs
 from .params import CellParams
 from .state import Box, CellState
@@ -401,8 +406,7 @@ def _relax_kernel(
     ``wake`` forces cells to be integrated, and a call whose check fails sets ``fail`` on the
     failing cells and leaves ``x, y, theta, budget`` untouched. Returns ``(t, n_steps,
     n_rebuilds, max_overlap, final_overlap, dt_min, dt_max, limits, n_rest, status)`` with
-    status 0 (accepted), 1 (a resting cell over its budget) or 2 (a cell moved more than the
-    skin: redo without resting cells).
+    status 0 (accepted) or 1 (a resting cell over its budget).
     """
     r0 = 0.5 * d0
     step = max_move * d0
@@ -600,7 +604,14 @@ def _relax_kernel(
                 ath[i] = 0.0
     status = 0
     if rest:
-        status = _charge_rest(track, half, r0, perm, hold_a, hold_b, t, skin, wheld, fail, n_rest)
+        if n_rest > 0:
+            new_a, new_b = _new_contacts(
+                wx, wy, ux, uy, half, pi, pj, npairs, track, wheld, perm, x, y, theta, Lx, Ly,
+                d0, skin,
+            )  # fmt: skip
+            hold_a = np.concatenate((hold_a, new_a))
+            hold_b = np.concatenate((hold_b, new_b))
+        status = _charge_rest(track, half, r0, perm, hold_a, hold_b, t, wheld, fail)
         if status != 0:
             return t, n_steps, n_rebuilds, hmax_all, hmax, 0.0, 0.0, limits, n_rest, status
         for a in range(n):
@@ -617,14 +628,56 @@ def _relax_kernel(
 
 
 @numba.njit(cache=True)
-def _charge_rest(track, half, r0, perm, hold_a, hold_b, t, skin, wheld, fail, n_rest):
+def _new_contacts(
+    wx, wy, ux, uy, half, pi, pj, npairs, track, wheld, perm, x, y, theta, Lx, Ly, d0, skin
+):
+    """Pairs of a resting and an integrated cell that touch at the end of the call but were not
+    neighbours (axis distance ``d0 + skin``) at its start; original indices, resting cell first.
+    """
+    hx = 0.5 * Lx
+    hy = 0.5 * Ly
+    out_a = np.empty(npairs, dtype=np.int64)
+    out_b = np.empty(npairs, dtype=np.int64)
+    m = 0
+    far2 = (d0 + skin) * (d0 + skin)
+    for k in range(npairs):
+        a = pi[k]
+        b = pj[k]
+        ra = track[_REST, a] > 0.0
+        if ra == (track[_REST, b] > 0.0):
+            continue
+        if not ra:
+            a, b = b, a
+        if wheld[b] > 0.0:  # held by the caller: it never moves
+            continue
+        dx0 = min_image_wrapped(wx[a] - wx[b], Lx, hx)
+        dy0 = min_image_wrapped(wy[a] - wy[b], Ly, hy)
+        r2 = closest_offset(dx0, dy0, ux[a], uy[a], half[a], ux[b], uy[b], half[b])[4]
+        if r2 >= d0 * d0:
+            continue
+        ia = perm[a]
+        ib = perm[b]
+        dx0 = min_image_wrapped(_wrap(x[ia], Lx) - _wrap(x[ib], Lx), Lx, hx)
+        dy0 = min_image_wrapped(_wrap(y[ia], Ly) - _wrap(y[ib], Ly), Ly, hy)
+        r2 = closest_offset(
+            dx0, dy0, np.cos(theta[ia]), np.sin(theta[ia]), half[a],
+            np.cos(theta[ib]), np.sin(theta[ib]), half[b],
+        )[4]  # fmt: skip
+        if r2 >= far2:
+            out_a[m] = ia
+            out_b[m] = ib
+            m += 1
+    return out_a[:m], out_b[:m]
+
+
+@numba.njit(cache=True)
+def _charge_rest(track, half, r0, perm, hold_a, hold_b, t, wheld, fail):
     """The check at the end of a call with resting cells ("Resting cells"); returns the status.
 
     Measures the speed of every integrated cell (its displacement over the call / t) and charges
-    every resting cell ``speed t + grown/2 + Σ`` (displacement of its integrated neighbours over
-    the call) against its budget. Status 1 marks the cells over budget in ``fail``; status 2 says
-    an integrated cell moved more than ``skin`` (it may have reached a resting cell that was not
-    its neighbour). ``track`` is only used when the status is 0.
+    every resting cell ``speed t + grown/2 + Σ`` (displacement of its linked integrated cells over
+    the call) against its budget. Status 1 marks the cells over budget in ``fail``. ``track``
+    is only used when the status is 0.
     """
     n = half.size
     inv = np.empty(n, dtype=np.int64)
@@ -634,8 +687,6 @@ def _charge_rest(track, half, r0, perm, hold_a, hold_b, t, skin, wheld, fail, n_
         if track[_REST, a] == 0.0 and wheld[a] == 0.0:
             d = np.sqrt(track[_TX, a] ** 2 + track[_TY, a] ** 2)
             d += (half[a] + r0) * abs(track[_TTH, a])
-            if d > skin and n_rest > 0:
-                return 2
             disp[a] = d
             if t > 0.0:
                 track[_SPEED, a] = d / t  # measured over this call (resting cells keep theirs)
@@ -743,8 +794,8 @@ def _until_accepted(attempt, n: int) -> RelaxInfo:
     """Run ``attempt(wake, fail) -> (status, info)`` until a call is accepted (status 0).
 
     Status 1 (a resting cell over its budget, marked in ``fail``) wakes those cells, up to
-    :data:`MAX_REDOS` times; status 2 (a cell moved further than the skin), or one redo too many,
-    integrates every cell. Returns the accepted call's info with the redos counted.
+    :data:`MAX_REDOS` times; then every cell is integrated. Returns the accepted call's info
+    with the redos counted.
     """
     wake = np.zeros(n)
     fail = np.zeros(n)
@@ -755,7 +806,7 @@ def _until_accepted(attempt, n: int) -> RelaxInfo:
             return replace(info, redos=redos, redo_steps=redo_steps)
         redos += 1
         redo_steps += info.n_steps
-        if status == 1 and redos < MAX_REDOS:
+        if redos < MAX_REDOS:
             wake[fail > 0] = 1.0
             fail[:] = 0.0
         else:
@@ -828,8 +879,10 @@ def relax_reference(
         disp = np.where(user | resting, 0.0, disp)
         charge = np.where(resting, speed * info.t + 0.5 * grown, 0.0)
         np.add.at(charge, links[0], disp[links[1]])
+        new_a, new_b = _new_contacts_reference(start, trial, params, box, skin, user, resting)
+        np.add.at(charge, new_a, disp[new_b])
         over = resting & (charge > budget)
-        status = 2 if resting.any() and disp.max() > skin else (1 if over.any() else 0)
+        status = 1 if over.any() else 0
         fail[:] = over
         if status == 0:
             budget[resting] -= charge[resting]
@@ -869,6 +922,26 @@ def _rest_reference(state, params, box, skin, t_span, user, wake, rest, grown):
     a = np.where(resting[i], i, j)[cross]
     b = np.where(resting[i], j, i)[cross]
     return resting, (a, b)
+
+
+def _new_contacts_reference(start, end, params, box, skin, user, resting):
+    """Numpy version of the kernel's ``_new_contacts``: (resting, integrated) pairs that touch
+    at the end but were not neighbours at the start."""
+    d0 = params.d0
+    x, y, th, ln = end.x, end.y, end.theta, end.length
+    i, j = brute_force_pairs(x, y, box, float(ln.max()) + d0)
+    one = (resting[i] != resting[j]) & ~user[i] & ~user[j]
+    i, j = i[one], j[one]
+    a, b = np.where(resting[i], i, j), np.where(resting[i], j, i)
+    r_end = segment_closest_reference(
+        x[a], y[a], th[a], ln[a], x[b], y[b], th[b], ln[b], box.Lx, box.Ly
+    )[4]
+    x0, y0, th0 = start.x, start.y, start.theta
+    r_start = segment_closest_reference(
+        x0[a], y0[a], th0[a], ln[a], x0[b], y0[b], th0[b], ln[b], box.Lx, box.Ly
+    )[4]
+    new = (r_end < d0) & (r_start >= d0 + skin)
+    return a[new], b[new]
 
 
 def _relax_reference_loop(state, params, box, t_span, ms, held) -> RelaxInfo:

@@ -64,7 +64,9 @@ class CellParams:
     rest_speed : float
         A cell is quiet when it would move (centre plus cap tip by rotation) and grow (half its
         length change) by less than this per hour (µm/h, > 0). Default 1e-4: a quiet cell takes
-        at least ``rest_lag d0 / rest_speed`` = 100 h to use up its allowance.
+        at least ``rest_lag d0 / rest_speed`` = 100 h to use up its allowance. A cell rests only
+        while its budget also covers ``REST_RESERVE`` calls at this speed, so above
+        ``rest_lag d0 / (4 t_span)`` no cell rests.
     """
 
     d0: float = 1.0

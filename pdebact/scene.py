@@ -410,7 +410,7 @@ def scene_from_dict(
                 "solver.backend",
                 '"petsc" splits continuum scenes over MPI ranks; agent scenes run in one process',
             )
-        _check_agents(domain, initial, effects)
+        _check_agents(domain, initial, effects, float(dt))
 
     return Scene(
         name=name,
@@ -465,9 +465,19 @@ def _check_petsc(effects: dict) -> None:
         )
 
 
-def _check_agents(domain: dict, initial: dict, effects: dict) -> None:
+def _check_agents(domain: dict, initial: dict, effects: dict, dt: float) -> None:
     Lx, Ly, d0 = domain["Lx"], domain["Ly"], initial["d0"]
     mech = effects.get("mechanics", {})
+    from particles.motion import REST_RESERVE
+
+    rest_speed, rest_lag = mech.get("rest_speed", "auto"), mech.get("rest_lag", 0.01)
+    most = rest_lag * d0 / (REST_RESERVE * dt)
+    if rest_speed != "auto" and rest_lag > 0 and rest_speed > most:
+        raise SceneError(
+            "effects.mechanics.rest_speed",
+            f"must be at most rest_lag d0 / ({REST_RESERVE:g} dt) = {most:.3g} µm/h, or no cell "
+            "can rest (its budget must cover that many steps of it)",
+        )
     if mech.get("safety", 1.0) >= 2.0:
         raise SceneError(
             "effects.mechanics.safety", "must be below 2 (Euler is unstable at Λ dt ≥ 2)"

@@ -135,6 +135,9 @@ def test_bin_front_heights():
         ({"effects.mechanic": {}}, "effects.mechanic"),
         ({"effects.mechanics.safety": 2.0}, "effects.mechanics.safety"),
         ({"effects.mechanics.max_move": 0.6}, "effects.mechanics.max_move"),
+        # a budget of 0.01 d0 cannot cover 4 steps of 0.01 h at 0.3 µm/h: no cell could rest
+        ({"effects.mechanics.rest_speed": 0.3}, "effects.mechanics.rest_speed"),
+        ({"effects.mechanics.rest_lag": -0.01}, "effects.mechanics.rest_lag"),
     ],
 )
 def test_agent_refusals(override, key):
