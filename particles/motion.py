@@ -320,14 +320,19 @@ def _rebuild(
 
 
 @numba.njit(cache=True)
-def _moving(wheld, act):
-    """Collect the cells that are not held into ``act`` (in order); return their number."""
+def _moving(wheld, act, idle):
+    """Split the cells into those that move (``act``) and held ones (``idle``), each in order;
+    return their numbers."""
     m = 0
+    k = 0
     for i in range(wheld.size):
         if wheld[i] == 0.0:
             act[m] = i
             m += 1
-    return m
+        else:
+            idle[k] = i
+            k += 1
+    return m, k
 
 
 #: rows of the ``track`` array of the kernel (per-cell columns sorted along with the cells)
@@ -469,7 +474,9 @@ def _relax_kernel(
     limits = np.zeros(4, dtype=np.int64)
     n_rest = 0
     act = np.empty(n, dtype=np.int64)  # the cells that move (not held), in working order
+    idle = np.empty(n, dtype=np.int64)  # the held ones
     n_act = -1  # -1: to be collected
+    n_idle = 0
     hold_a = np.empty(0, dtype=np.int64)
     hold_b = np.empty(0, dtype=np.int64)
     if rest:
@@ -492,7 +499,13 @@ def _relax_kernel(
             t = t_span
             break
         if n_act < 0:
-            n_act = _moving(wheld, act)
+            n_act, n_idle = _moving(wheld, act, idle)
+        for q in range(n_idle):  # held cells collected forces from their moving neighbours
+            i = idle[q]
+            fx[i] = 0.0
+            fy[i] = 0.0
+            tau[i] = 0.0
+            lam[i] = 0.0
         vmax2 = 0.0
         wmax = 0.0
         lammax = 0.0
@@ -554,6 +567,9 @@ def _relax_kernel(
             vx = fx[i]
             vy = fy[i]
             w = tau[i]
+            fx[i] = 0.0
+            fy[i] = 0.0
+            tau[i] = 0.0
             if vx != 0.0 or vy != 0.0 or w != 0.0:
                 ddx = vx * dt
                 ddy = vy * dt
@@ -582,11 +598,6 @@ def _relax_kernel(
                 m1 = disp
             elif disp > m2:
                 m2 = disp
-        # held cells collected forces from their moving neighbours: clear every cell
-        fx[:] = 0.0
-        fy[:] = 0.0
-        tau[:] = 0.0
-        lam[:] = 0.0
         if last:
             t = t_span
         else:
