@@ -165,10 +165,10 @@ class RelaxInfo:
         How many sub-steps were set by each bound: (end of the span, centre displacement,
         tip rotation, stiffness).
     resting : int
-        Cells held at rest in the accepted call (with ``budget``).
+        Cells held at rest in the accepted call (with ``rest``).
     redos : int
-        Calls redone because a resting cell went over its budget (or a cell moved further than
-        the skin); ``redo_steps`` sub-steps were spent in them, on top of ``n_steps``.
+        Calls redone because a resting cell went over its budget; ``redo_steps`` sub-steps were
+        spent in them, on top of ``n_steps``.
     """
 
     t: float
@@ -687,8 +687,8 @@ def _charge_rest(track, half, r0, perm, hold_a, hold_b, t, wheld, fail):
 
     Measures the speed of every integrated cell (its displacement over the call / t) and charges
     every resting cell ``speed t + grown/2 + Σ`` (displacement of its linked integrated cells over
-    the call) against its budget. Status 1 marks the cells over budget in ``fail``. ``track``
-    is only used when the status is 0.
+    the call) against its budget. Status 1 marks the cells over budget in ``fail``; the kernel
+    then writes nothing back, so the budgets and speeds in ``track`` count only when it is 0.
     """
     n = half.size
     inv = np.empty(n, dtype=np.int64)

@@ -89,6 +89,7 @@ def _rest_speed(scene: Scene, rest_lag: float, value: float | str) -> float:
     """
     if value != "auto":
         return float(value)
+    # with rest_lag = 0 no cell rests; the floor only keeps CellParams' rest_speed > 0
     return max(rest_lag, 1e-12) * scene.initial.d0 / scene.t_end
 
 

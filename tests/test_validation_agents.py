@@ -132,4 +132,4 @@ def test_resting_timer_reads_a_run(tmp_path, capsys):
     assert rows[0]["resting"] == 0 and rows[1]["resting"] > 0  # 0.1 µm/h holds some
     assert all(r["integrated_ms"] > 0 and r["resting_ms"] > 0 for r in rows)
     resting.main([str(tmp_path / "run"), "--rest-speed", "0.1", "--repeat", "1"])
-    assert "of" in capsys.readouterr().out.splitlines()[-1]
+    assert capsys.readouterr().out.splitlines()[-1].startswith("0.1 | ")
