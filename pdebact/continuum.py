@@ -24,6 +24,10 @@ One step of length :math:`\Delta t` (operator splitting, DESIGN §2.2), in this 
 With no-flux or periodic boundaries the diffusion operators conserve their field, so
 :math:`\int(\rho_B + c)\,d\Omega` is conserved to round-off whatever the solver tolerance.
 
+4. **window** (only with ``domain.window = true``): if the front has moved on, the bottom rows
+   are retired and far-field rows added at the top (`pdebact.window`); the noise of step 1 is
+   keyed by the lab-frame cell.
+
 With ``solver.backend = "petsc"`` the grid is split over the MPI ranks (FiPy's PETSc suite):
 each rank holds and steps its slab of rows plus two ghost rows, the totals of steps 2–3 are sums
 over the owned cells of all ranks, and the keyed noise gives a ghost the same draw as its owner,
@@ -44,6 +48,7 @@ from .mpi import SerialComm, world
 from .noise import demographic_step, noise_sigma
 from .scene import Scene
 from .terms import Consumption, ContinuumSpec, Diffusion, Transfer
+from .window import Window
 
 
 def initial_fields(
@@ -204,6 +209,9 @@ class ContinuumModel:
         self._scratch = np.zeros(0)  # γ ρ_B, then max(c, 0), for the spectral solves
         self.t = 0.0
         self.steps = 0
+        self.window: Window | None = None
+        if d.window:
+            self.window = Window(d.nx, d.ny, self.grid.dy, d.window_behind, d.window_ahead, ini.C0)
         self.noise_sigma: float | None = None
         if spec.noise is not None:
             self.noise_sigma = noise_sigma(spec.noise.mu, spec.noise.scaling, self.grid.cell_volume)
@@ -370,13 +378,16 @@ class ContinuumModel:
         if state is None:
             return None
         rng = json.dumps(self._rng.bit_generator.state) if self._rng is not None else ""
-        return {
+        arrays = {
             "rho_b": state.rho_b,
             "c": state.c,
             "t": np.float64(self.t),
             "steps": np.int64(self.steps),
             "rng_state": np.str_(rng),
         }
+        if self.window is not None:
+            arrays["window"] = self.window.state()
+        return arrays
 
     def restore(self, arrays: Mapping[str, np.ndarray]) -> None:
         """Set the state from `checkpoint_arrays` output (same scene)."""
@@ -387,6 +398,10 @@ class ContinuumModel:
         self.set_fields(rho_b, c)
         self.t = float(arrays["t"])
         self.steps = int(arrays["steps"])
+        if self.window is not None:
+            if "window" not in arrays:
+                raise ValueError("checkpoint has no window state (made without domain.window)")
+            self.window.set_state(arrays["window"])
         rng = str(arrays["rng_state"])
         if self._rng is not None:
             if not rng:
@@ -407,9 +422,10 @@ class ContinuumModel:
         if self._rng is not None:
             demographic_step(rb, cc, self.noise_sigma, dt, self._rng, out=(rb, cc))
         elif self._noise_key is not None:
+            gids = block.gids if self.window is None else self.window.gids
             keyed_demographic_step(
                 rb, cc, self.noise_sigma, dt, seed=self._noise_key, step=self.steps,
-                gids=block.gids, out=(rb, cc),
+                gids=gids, out=(rb, cc),
             )  # fmt: skip
 
         gain_total = None  # Σ Δt·T, what the nutrient lost to the bacteria
@@ -438,6 +454,8 @@ class ContinuumModel:
             self._rb = rb_new
         self.t += dt
         self.steps += 1
+        if self.window is not None:
+            self.window.update(self._rb, self._cc, self.t)
 
     def _solve(self, name: str, f_old: np.ndarray, dt: float) -> np.ndarray:
         """One solve; the spectral layer writes into a spare array (two per field, swapped)."""

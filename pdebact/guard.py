@@ -54,6 +54,9 @@ class Guard:
                     f"{name} is negative {_where(model.grid, bad)} at t = {t:.6g}; {ADVICE}"
                 )
         mass = float((model.rho_b + model.c).sum())
+        win = getattr(model, "window", None)
+        if win is not None:  # retired rows less the far-field rows added: the lab-frame plate
+            mass += win.mass_outside()
         if self.reference is None:
             self.reference = mass
         elif abs(mass - self.reference) > MASS_TOLERANCE * max(abs(self.reference), 1e-300):

@@ -12,6 +12,13 @@ Definitions (DESIGN §4):
   (a column with no such cell has h = 0; one whose top cell has u > ½ has h = L_y). A planar front
   thus has zero roughness exactly, whatever its position relative to the cells;
 - ``mass_bacteria`` :math:`= \int\rho_B`, ``mass_total`` :math:`= \int(\rho_B + c)`.
+
+With a co-moving window (`pdebact.window`) every column is in the lab frame. A retired row is
+colonised (u > ½ in each of its cells) and what nutrient it still holds is consumed there within
+a time of order :math:`1/(\gamma\rho_B)`: it counts as fully colonised, so the front position
+adds the window's offset ``window_y0`` (one row height per retired row, u = 1), and both
+``mass_bacteria`` and ``mass_total`` add the retired :math:`\rho_B + c` (``mass_total`` thus grows
+by the far-field rows the window added ahead, :math:`C_0` each). ``window_y0`` is a column too.
 """
 
 from __future__ import annotations
@@ -68,32 +75,47 @@ def roughness(h: np.ndarray) -> float:
 
 
 class ContinuumSampler:
-    """Computes one row of ``observables.csv`` from a continuum model (what is measured)."""
+    """Computes one row of ``observables.csv`` from a continuum model (what is measured).
 
-    columns = CONTINUUM_COLUMNS
+    Parameters
+    ----------
+    window : bool
+        The scene has a co-moving window: lab-frame sums and the ``window_y0`` column.
+    """
 
-    def __init__(self) -> None:
+    def __init__(self, window: bool = False) -> None:
         self._last: tuple[float, float] | None = None
+        self.columns = CONTINUUM_COLUMNS + (("window_y0",) if window else ())
 
     def __call__(self, model) -> dict[str, float]:
         grid = model.grid
         rho_b, c = model.rho_b, model.c
+        vol = grid.cell_volume
+        win = getattr(model, "window", None)
         u = bacteria_fraction(rho_b, c)
-        xf = front_position(u, grid.cell_volume, grid.Lx)
-        h = front_heights(u.reshape(grid.ny, grid.nx), grid.y_centres())
+        xf = front_position(u, vol, grid.Lx)
+        y0 = 0.0
+        m_b, m_c = float(rho_b.sum()), float(c.sum())
+        if win is not None:
+            y0 = win.y0
+            xf += y0
+            m_b += win.retired_rho_b + win.retired_c
+        h = front_heights(u.reshape(grid.ny, grid.nx), grid.y_centres() + y0)
         speed = math.nan
         if self._last is not None and model.t > self._last[0]:
             speed = (xf - self._last[1]) / (model.t - self._last[0])
         self._last = (model.t, xf)
-        vol = grid.cell_volume
-        return {
+        row = {
             "t": float(model.t),
             "front_position": xf,
             "speed": speed,
             "roughness": roughness(h),
-            "mass_bacteria": float(rho_b.sum() * vol),
-            "mass_total": float((rho_b + c).sum() * vol),
+            "mass_bacteria": m_b * vol,
+            "mass_total": (m_b + m_c) * vol,
         }
+        if win is not None:
+            row["window_y0"] = y0
+        return row
 
     def state(self) -> list[float]:
         """What the sampler remembers (for checkpoints)."""

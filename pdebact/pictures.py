@@ -29,9 +29,16 @@ def black_yellow():
 
 
 def save_fraction_png(
-    path: str | os.PathLike, u2d: np.ndarray, Lx: float, Ly: float, t: float, title: str = ""
+    path: str | os.PathLike,
+    u2d: np.ndarray,
+    Lx: float,
+    Ly: float,
+    t: float,
+    title: str = "",
+    y0: float = 0.0,
 ) -> None:
-    """Picture of the bacteria fraction u = ρ_B/ρ (array of shape (ny, nx)) at time t."""
+    """Picture of the bacteria fraction u = ρ_B/ρ (array of shape (ny, nx)) at time t; the
+    bottom edge at height ``y0`` (a co-moving window's lab position)."""
     plt = _pyplot()
     aspect = Ly / Lx
     height = 5.5 if aspect >= 1 else max(5.5 * aspect, 2.0) + 0.8
@@ -40,7 +47,7 @@ def save_fraction_png(
     im = ax.imshow(
         u2d,
         origin="lower",
-        extent=(0, Lx, 0, Ly),
+        extent=(0, Lx, y0, y0 + Ly),
         cmap=black_yellow(),
         vmin=0,
         vmax=1,

@@ -167,7 +167,7 @@ def _sampler_for(scene: Scene):
         from .agent_observables import AgentSampler
 
         return AgentSampler()
-    return ContinuumSampler()
+    return ContinuumSampler(window=bool(scene.domain.window))
 
 
 def snapshot_png(path: Path, scene: Scene, model) -> None:
@@ -181,7 +181,8 @@ def snapshot_png(path: Path, scene: Scene, model) -> None:
         )  # fmt: skip
     else:
         u = bacteria_fraction(model.rho_b, model.c).reshape(g.ny, g.nx)
-        save_fraction_png(path, u, g.Lx, g.Ly, model.t, title=scene.name)
+        win = getattr(model, "window", None)
+        save_fraction_png(path, u, g.Lx, g.Ly, model.t, title=scene.name, y0=win.y0 if win else 0.0)
 
 
 def _final_outputs(out_dir: Path, scene: Scene, model, observables) -> None:
@@ -341,7 +342,8 @@ class _Run:
     def write_vtk(self, m) -> None:
         if not self.vtk:
             return
-        self.vtk[0].write(m.t, vtk_fields(m, self.scene.kind))
+        win = getattr(m, "window", None)
+        self.vtk[0].write(m.t, vtk_fields(m, self.scene.kind), y0=win.y0 if win else 0.0)
         if len(self.vtk) > 1:
             st = m.cells
             self.vtk[1].write(
@@ -488,6 +490,9 @@ class _Run:
                 "seconds_per_step": self.timings["step"] / max(model.steps, 1),
                 "versions": _versions(),
             }
+            win = getattr(model, "window", None)
+            if win is not None:
+                meta["window"] = win.summary()
             atomic_write_text(out_dir / "run.json", json.dumps(meta, indent=2) + "\n")
         return RunResult(scene, observables, model, out_dir, wall, self.timings, self.comm.rank)
 

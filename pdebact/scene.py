@@ -71,6 +71,21 @@ CONTINUUM_DOMAIN = {
     "boundary": Param(
         "str", default="neumann", choices=("neumann", "periodic-x"), doc="boundaries"
     ),
+    "window": Param(
+        "bool", default=False, doc="co-moving window: the grid follows the front along y"
+    ),
+    "window_behind": Param(
+        "float",
+        default=None,
+        bound="positive",
+        doc="window: colonised height kept below the front (default 3 √(D/γC0) + 10/λ*)",
+    ),
+    "window_ahead": Param(
+        "float",
+        default=None,
+        bound="positive",
+        doc="window: least room above the front's highest point (default 20/λ* + 2 D/v*)",
+    ),
 }
 
 CONTINUUM_INITIAL = {
@@ -434,6 +449,12 @@ def _check_continuum(
         raise SceneError("domain.nx", "a periodic-x grid needs at least 3 cells across")
     if not 0.0 <= initial["b"] <= domain["Ly"]:
         raise SceneError("initial.b", f"must lie inside the domain, 0 <= b <= Ly = {domain['Ly']}")
+    if domain["window"]:
+        _check_window(domain, initial, solver, effects)
+    else:
+        for key in ("window_behind", "window_ahead"):
+            if domain[key] is not None:
+                raise SceneError(f"domain.{key}", "is given but domain.window is false")
     share = 1.0  # the part of the grid whose FiPy objects live on this machine
     if solver["backend"] == "petsc":
         _check_petsc(effects)
@@ -451,6 +472,75 @@ def _check_continuum(
                 f"a {domain['nx']}x{domain['ny']} grid needs about {need / 2**30:.1f} GiB{here} "
                 f"with the FiPy solver, but {have / 2**30:.1f} GiB is available",
             )
+
+
+def window_defaults(effects: Mapping, C0: float) -> tuple[float, float]:
+    r"""Default ``(window_behind, window_ahead)`` of a co-moving window (`pdebact.window`).
+
+    Behind the front the nutrient left over decays over :math:`\ell_c = \sqrt{D/(\gamma C_0)}`
+    (the colonised density is about :math:`C_0`) and the bacteria fraction reaches 1 within a
+    few :math:`1/\lambda^*`: keep :math:`3\ell_c + 10/\lambda^*` (the nutrient of a retired
+    cell is then :math:`\approx e^{-3} C_0`, which it converts to bacteria within a time
+    :math:`\sim 1/(\gamma C_0)`; a retired cell counts as colonised). Ahead, the leading edge
+    :math:`\rho_B \propto e^{-\lambda^* z}` is kept over :math:`20/\lambda^*`, and the
+    nutrient's depleted layer, of length :math:`D/v` for a front of speed v (or
+    :math:`\sqrt{Dt}` while it grows), over :math:`2D/v^*`. Rows enter at :math:`C_0` at the
+    front's speed, which is the inflow condition :math:`D c' = v(C_0 - c)` that the layer's
+    steady exponential profile obeys; but while the layer grows, a window top nearer than about
+    :math:`2\min(D/v, \sqrt{Dt})` depletes the nutrient ahead and slows the front. A front
+    slower than :math:`v^*` (noise) has a longer layer: give ``window_ahead`` for it.
+    """
+    from .theory import decay_rate, pulled_front_speed
+
+    gamma = effects["growth"]["gamma"]
+    bd = effects.get("bacteria_diffusion")
+    D_B = bd["D_B"] if bd else 0.0
+    nonlinear = bool(bd and bd.get("nonlinear", False))
+    if not (D_B > 0 and C0 > 0):
+        return math.inf, math.inf  # no pulled front to follow
+    lam = decay_rate(gamma, D_B, C0, nonlinear)
+    nd = effects.get("nutrient_diffusion")
+    ell_c = math.sqrt(nd["D"] / (gamma * C0)) if nd else 0.0
+    layer = 2.0 * nd["D"] / pulled_front_speed(gamma, D_B, C0, nonlinear) if nd else 0.0
+    return 3.0 * ell_c + 10.0 / lam, 20.0 / lam + layer
+
+
+def _check_window(domain: dict, initial: dict, solver: dict, effects: dict) -> None:
+    """Fill in and check the co-moving window's keys (`pdebact.window`)."""
+    if "growth" not in effects:
+        raise SceneError("domain.window", "needs effect 'growth' (a front to follow)")
+    if solver["backend"] == "petsc":
+        raise SceneError("domain.window", 'is not available with solver.backend = "petsc"')
+    noise = effects.get("noise")
+    if noise is not None and noise.get("generator", "sequential") != "keyed":
+        raise SceneError(
+            "effects.noise.generator",
+            'must be "keyed" with domain.window (draws keyed by the lab-frame cell, so the '
+            "window does not change the noise)",
+        )
+    behind, ahead = window_defaults(effects, initial["C0"])
+    if not math.isfinite(behind) or not math.isfinite(ahead):
+        raise SceneError(
+            "domain.window", "needs effect 'bacteria_diffusion' and C0 > 0 (a front to follow)"
+        )
+    if domain["window_behind"] is None:
+        domain["window_behind"] = behind
+    if domain["window_ahead"] is None:
+        domain["window_ahead"] = ahead
+    dy = domain["Ly"] / domain["ny"]
+    room = domain["window_behind"] + domain["window_ahead"] + 2 * dy
+    if room >= domain["Ly"]:
+        raise SceneError(
+            "domain.Ly",
+            f"a window must be taller than window_behind + window_ahead "
+            f"({domain['window_behind']:.4g} + {domain['window_ahead']:.4g}) and two rows",
+        )
+    if domain["Ly"] - initial["b"] < domain["window_ahead"] + dy:
+        raise SceneError(
+            "initial.b",
+            f"the initial front lies within window_ahead = {domain['window_ahead']:.4g} of the "
+            "window's top",
+        )
 
 
 def _check_petsc(effects: dict) -> None:

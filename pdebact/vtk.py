@@ -437,7 +437,7 @@ class FieldSeries(_Series):
         self._reset(self._resume_frames(t_max))
         return self
 
-    def write(self, t: float, cell_data: Mapping[str, Any]) -> Path:
+    def write(self, t: float, cell_data: Mapping[str, Any], y0: float = 0.0) -> Path:
         """Write one frame and add it to the ``.pvd`` collection.
 
         Parameters
@@ -448,6 +448,8 @@ class FieldSeries(_Series):
             Cell arrays in FiPy's cell order, shape ``(n_cells,)`` or ``(n_cells, k)`` (FiPy
             ``CellVariable`` objects work too). Values are stored with their dtype (``bool``
             as ``uint8``), so float64 round-trips exactly.
+        y0 : float
+            Shift of the mesh along y in this frame (a co-moving window's lab position).
 
         Returns
         -------
@@ -473,8 +475,12 @@ class FieldSeries(_Series):
                 )
             blocks[str(key)] = np.split(np.ascontiguousarray(arr), self._splits)
         t_f = _as_time(t)
+        points = self.points
+        if y0:
+            points = points.copy()
+            points[:, 1] += y0
         out = meshio.Mesh(
-            self.points,
+            points,
             self.cells,
             cell_data=blocks,
         )
