@@ -13,7 +13,8 @@ co-moving window (`pdebact.window`) so that the front never meets a wall:
 Each member runs to :math:`\gamma C_0 t = 300` with :math:`\gamma C_0\,\Delta t = 0.1`; its speed V
 is the slope of the lab-frame front position over the last third of the run. The window keeps
 :math:`2\min(\sqrt{D t_{end}}, D/(0.4 v^*))` of room ahead of the front for the nutrient's depleted
-layer (a noisy front runs at ≈ 0.4 v*, so its layer is longer than the mean field's).
+layer (a noisy front runs at ≈ 0.4 v*, so its layer is longer than the mean field's), and
+``ROUGH`` for the front's own span, deepest fjord to highest tip.
 
 Members are ordinary run folders under ``--runs`` (checkpointed: running the command again
 resumes what was interrupted and skips what is finished); the member seeds are those of
@@ -49,6 +50,9 @@ FIGURES = HERE / "figures"
 DX = 0.01
 LX = 5.0
 C0S = (16.0, 8.0, 4.0, 2.0, 1.0, 0.5, 0.25)  # cheapest first
+#: room in the window for the front's roughness: the span from its deepest fjord to its highest
+#: tip (measured: 0.45 at C0 = 16, t = 12.5, where σ_h ≈ 0.1 and still growing)
+ROUGH = 2.5
 #: the series: name -> (noise, nutrient D, C0 values, seeds in pass 1)
 SERIES = {
     "snb": (True, PAPER["D"], C0S, 2),
@@ -85,7 +89,7 @@ def member_scene(series: str, C0: float, seed: int, dx: float = DX, Lx: float = 
     behind, _ = window_defaults(effects, C0)
     lam = theory.decay_rate(gamma, D_B, C0)
     ahead = 20.0 / lam + 2.0 * min(math.sqrt(D * t_end), D / (0.4 * v_star(C0)))
-    Ly = dx * math.ceil((behind + 0.5 + ahead) / dx)
+    Ly = dx * math.ceil((behind + ROUGH + ahead) / dx)
     return pdebact.scene_from_dict({
         "scene": {"kind": "continuum", "t_end": t_end, "dt": dt, "seed": seed,
                   "description": f"{series} C0={C0:g}"},
