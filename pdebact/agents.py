@@ -25,7 +25,8 @@ if its effect is in the scene:
    ``solver.backend = "fipy"``)
    :math:`(c - c^{old})/\Delta t = D\nabla^2 c - a c` (c ≥ 0 for any step). The total is restored
    after the solve, so the nutrient lost equals :math:`\Delta t\sum V a c` to round-off and never
-   increases.
+   increases; a solve that did not converge, or a restore larger than its residual allows, ends
+   the run (`pdebact.guard.FixUpLog`).
 
 Random numbers (inoculum, division decisions and kicks) come from streams of the scene seed.
 """
@@ -42,6 +43,7 @@ import particles
 from particles import raster
 
 from . import fvm, stepping
+from .guard import FixUpLog
 from .scene import Scene
 
 #: whether `pdebact.spectral` solves doubly periodic grids (the agents' nutrient)
@@ -154,6 +156,7 @@ class AgentModel:
         if spec.consumption is not None or spec.nutrient_diffusion is not None:
             self.nutrient = self._nutrient_equation(scene, spec)
         self.consumed = 0.0  # total nutrient taken up so far (amount = concentration × area)
+        self.fixup = FixUpLog()  # what the restore after each nutrient solve did
 
     def _nutrient_equation(self, scene: Scene, spec: AgentSpec):
         """The implicit nutrient step: spectral layer where it applies, FiPy otherwise."""
@@ -166,7 +169,7 @@ class AgentModel:
             self.backend = "spectral"
             return SpectralEquation(
                 self.grid, diffusion=D, sink=(lambda: self._rate) if has_sink else None,
-                tolerance=tol, max_iterations=maxit,
+                tolerance=tol, max_iterations=maxit, name="c",
             )  # fmt: skip
         c_var = fvm.cell_field(self.grid, "c", self._cc)
         rate_var = fvm.cell_field(self.grid, "uptake_rate", 0.0)
@@ -213,7 +216,8 @@ class AgentModel:
     def solver_stats(self) -> dict[str, Any]:
         stats = {"mechanics": {"substeps": self.mechanics_substeps}}
         if self.nutrient is not None:
-            stats["c"] = {"solves": self.nutrient.solves, "iterations": self.nutrient.iterations}
+            fix = self.fixup.as_dict().get("c", {})
+            stats["c"] = {**self.nutrient.stats.as_dict(), "fixup": fix}
         return stats
 
     def checkpoint_arrays(self) -> dict[str, np.ndarray]:
@@ -301,7 +305,9 @@ class AgentModel:
             elif spec.consumption is not None:
                 self._rate = np.zeros(g.n_cells)
             c_new = self.nutrient.solve(c_old, dt)
-            fvm.restore_total(c_new, old_total, weights)
+            raw = float(c_new.sum() if weights is None else (c_new * (1.0 + weights)).sum())
+            k = fvm.restore_total(c_new, old_total, weights)
+            self.fixup.record("c", raw, k, old_total, self.nutrient.report)  # may stop the run
             self._cc = c_new
             if weights is not None:
                 self.consumed += float((weights * c_new).sum() * g.cell_volume)

@@ -22,7 +22,11 @@ One step of length :math:`\Delta t` (operator splitting, DESIGN §2.2), in this 
    The total is restored to :math:`\sum V(\rho_B^{old} + \Delta t\,T)` in the same way.
 
 With no-flux or periodic boundaries the diffusion operators conserve their field, so
-:math:`\int(\rho_B + c)\,d\Omega` is conserved to round-off whatever the solver tolerance.
+:math:`\int(\rho_B + c)\,d\Omega` is conserved to round-off whatever the solver tolerance. The
+restore never hides a failed solve: every solve reports whether it converged (a solve that did
+not ends the run, `pdebact.errors.SolverError`), and each restore's factor k, its raw
+conservation error and the mass clipped are recorded (``fixup``, `pdebact.guard.FixUpLog`);
+a |k − 1| beyond what the solve's residual allows ends the run too.
 
 With ``solver.backend = "petsc"`` the grid is split over the MPI ranks (FiPy's PETSc suite):
 each rank holds and steps its slab of rows plus two ghost rows, the totals of steps 2–3 are sums
@@ -39,6 +43,7 @@ from typing import Any
 import numpy as np
 
 from . import fvm, kernels, stepping
+from .guard import FixUpLog
 from .keyed_noise import keyed_demographic_step
 from .mpi import SerialComm, world
 from .noise import demographic_step, noise_sigma
@@ -119,6 +124,10 @@ class WholeGrid:
         """Clip f to ≥ 0 in place; Σ f (1 + wscale w) over the grid (`kernels.clip_sum`)."""
         return kernels.clip_sum(f, w, wscale)
 
+    def weighted_total(self, f: np.ndarray, w: np.ndarray, wscale: float) -> float:
+        """Σ f (1 + wscale w) over the grid, f unchanged (`kernels.weighted_total`)."""
+        return kernels.weighted_total(f, w, wscale)
+
     def scale_gain(self, f, k, w, wscale, gain_out, divisor) -> float:
         """`kernels.scale_gain` over the grid."""
         return kernels.scale_gain(f, k, w, wscale, gain_out, divisor)
@@ -147,6 +156,11 @@ class RankBlock(WholeGrid):
         s = kernels.clip_sum(f[o], w[o] if w.size else w, wscale)
         for g in self._ghosts:
             np.maximum(f[g], 0.0, out=f[g])
+        return float(self.comm.allreduce(s))
+
+    def weighted_total(self, f: np.ndarray, w: np.ndarray, wscale: float) -> float:
+        o = self.owned
+        s = kernels.weighted_total(f[o], w[o] if w.size else w, wscale)
         return float(self.comm.allreduce(s))
 
     def scale_gain(self, f, k, w, wscale, gain_out, divisor) -> float:
@@ -223,6 +237,7 @@ class ContinuumModel:
             if isinstance(term, Consumption):
                 self.gamma = term.rate
         self.equations: dict[str, Any] = {}
+        self.fixup = FixUpLog()  # what the mass fix-up after each solve did (`_fix_up`)
         if self.backend == "spectral":
             self._build_spectral(spec)
         else:
@@ -247,7 +262,7 @@ class ContinuumModel:
                 self.grid,
                 diffusion=c_diff[0].coeff if c_diff else None,
                 sink=self._nutrient_sink if self.gamma > 0 else None,
-                tolerance=tol, max_iterations=maxit,
+                tolerance=tol, max_iterations=maxit, name="c",
             )  # fmt: skip
         b_diff = [t for t in spec.terms["rho_b"] if isinstance(t, Diffusion)]
         if spec.terms["rho_b"]:
@@ -259,7 +274,7 @@ class ContinuumModel:
                 diffusion=b_diff[0].coeff if b_diff else None,
                 weight=weight,
                 source=(lambda: self._transfer) if spec.has("rho_b", Transfer) else None,
-                tolerance=tol, max_iterations=maxit,
+                tolerance=tol, max_iterations=maxit, name="rho_B",
             )  # fmt: skip
 
     def _nutrient_sink(self) -> np.ndarray:
@@ -394,9 +409,12 @@ class ContinuumModel:
             self._rng.bit_generator.state = json.loads(rng)
 
     def solver_stats(self) -> dict[str, Any]:
-        """Linear solves and iterations so far, per equation."""
+        """Per equation: linear solves, iterations, largest final residual (relative to the
+        initial), unconverged solves (`pdebact.guard.SolveStats`), and what the mass fix-up did
+        (``fixup``: `pdebact.guard.FixUpLog`)."""
+        fix = self.fixup.as_dict()
         return {
-            k: {"solves": e.solves, "iterations": e.iterations} for k, e in self.equations.items()
+            k: {**e.stats.as_dict(), "fixup": fix.get(k, {})} for k, e in self.equations.items()
         }
 
     # ------------------------------------------------------------------ stepping
@@ -419,8 +437,11 @@ class ContinuumModel:
             # clip negatives, restore Σ c_new (1 + Δt γ ρ_B) = Σ c_old (`fvm.restore_total`), and
             # hand the consumption Δt γ ρ_B c_new to the bacteria as T = γ ρ_B c_new
             wscale = dt * self.gamma
-            total = block.clip_sum(c_new, rb if self.gamma > 0 else _EMPTY, wscale)
+            w = rb if self.gamma > 0 else _EMPTY
+            raw = block.weighted_total(c_new, w, wscale)
+            total = block.clip_sum(c_new, w, wscale)
             k = c_old_total / total if total > 0.0 and c_old_total > 0.0 else 1.0
+            self._fix_up("c", raw, k, c_old_total)
             if self.gamma > 0:
                 gain_total = block.scale_gain(c_new, k, rb, wscale, self._transfer, dt)
             elif k != 1.0:
@@ -432,12 +453,20 @@ class ContinuumModel:
             if gain_total is not None:
                 target += gain_total
             rb_new = self._solve("rho_b", rb, dt)
+            raw = block.weighted_total(rb_new, _EMPTY, 0.0)
             total = block.clip_sum(rb_new, _EMPTY, 0.0)  # restore the total (`restore_total`)
             if total > 0.0 and target > 0.0:
+                self._fix_up("rho_b", raw, target / total, target)
                 kernels.scale(rb_new, target / total)
             self._rb = rb_new
         self.t += dt
         self.steps += 1
+
+    def _fix_up(self, name: str, raw: float, k: float, target: float) -> None:
+        """Record the fix-up of one solve's result (its raw total, the rescale k after the clip,
+        the target); raises `pdebact.errors.SolverError` when |k − 1| is more than the solve's
+        residual allows (`pdebact.guard.FixUpLog`)."""
+        self.fixup.record(name, raw, k, target, self.equations[name].report)
 
     def _solve(self, name: str, f_old: np.ndarray, dt: float) -> np.ndarray:
         """One solve; the spectral layer writes into a spare array (two per field, swapped)."""

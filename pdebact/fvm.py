@@ -12,6 +12,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .guard import SolveReport, SolveStats, not_converged
 from .solver_suite import importing_fipy
 
 # FiPy's solver suite is fixed at its first import (`pdebact.solver_suite`): SciPy unless a run
@@ -21,13 +22,36 @@ with importing_fipy(), warnings.catch_warnings():
     warnings.filterwarnings("ignore", category=DeprecationWarning)
     import fipy as fp
     from fipy.solvers import solver_suite
+    from fipy.solvers.convergence import Convergence as _FipyConverged
     from fipy.tools import parallelComm, serialComm
 
 #: the FiPy solver suite of this process: "scipy", or "petsc" for partitioned runs
 SUITE = str(solver_suite)
 
-# the suite's solver classes (FiPy exports those of the suite it was imported with)
-LinearCGSolver, LinearLUSolver = fp.LinearCGSolver, fp.LinearLUSolver
+
+class _Measured:
+    """Mixin for FiPy's solver classes: before each solve, note Σb, ‖b‖, ‖b − A x₀‖ and ‖A‖∞ of
+    the system FiPy hands to the suite (scipy or PETSc), so that `ImplicitEquation` can report
+    the solve (`SolveReport`) in its own scaling. FiPy 4 reports the end of a solve in
+    ``solver.convergence``: a ``Convergence`` subclass when it met its criterion, a
+    ``Divergence`` subclass (e.g. ``IterationDivergence``: the iteration limit) when not, with
+    ``iterations`` and the true final ``residual`` ‖b − A x‖₂."""
+
+    def _solve_(self, L, x, b):
+        self.measured = {
+            "rhs_sum": float(b.sum()),
+            "r0": float(self._residualNorm(L, x, b)),
+            "norm_A": float(self._matrixNorm(L, x, b)),
+        }
+        return super()._solve_(L, x, b)
+
+
+class LinearCGSolver(_Measured, fp.LinearCGSolver):
+    """FiPy's conjugate-gradient solver of this process's suite, measured (`_Measured`)."""
+
+
+class LinearLUSolver(_Measured, fp.LinearLUSolver):
+    """FiPy's LU solver of this process's suite, measured (`_Measured`)."""
 
 
 @dataclass(frozen=True)
@@ -218,8 +242,9 @@ class ImplicitEquation:
         self.sink = sink
         self.source = source
         self.config = solver or SolverConfig()
-        self.iterations = 0  # total linear-solver iterations so far
-        self.solves = 0
+        self.name = str(getattr(var, "name", "") or "f")
+        self.stats = SolveStats()  # solves, iterations, residuals so far
+        self.report: SolveReport | None = None  # how the last solve ended
         self.fallbacks = 0  # steps solved by LU after CG broke down
         self._solver = None
         self._equation = None
@@ -238,35 +263,78 @@ class ImplicitEquation:
         names = [("diffusion", self.diffusion), ("sink", self.sink), ("source", self.source)]
         return tuple(n for n, t in names if t is not None)
 
+    iterations = property(lambda self: self.stats.iterations)
+    solves = property(lambda self: self.stats.solves)
+
     def solve(self, dt: float) -> np.ndarray:
-        """Advance the unknown by ``dt``; return its new cell values (also stored in ``var``)."""
+        """Advance the unknown by ``dt``; return its new cell values (also stored in ``var``).
+
+        Sets `report`. Raises `pdebact.errors.SolverError` when the iterative solve did not
+        converge (FiPy's ``solver.convergence`` is a ``Divergence``: iteration limit, breakdown).
+        """
+        n = int(self.var.mesh.globalNumberOfCells)
         if self._equation is None:
             new = values(self.var)
             if self.source is not None:
                 new += dt * np.asarray(self.source.value)
+            rhs, k_max = float(new.sum()), 0.0  # Σb, b = f_old + dt s
             if self.sink is not None:
-                new /= 1.0 + dt * np.asarray(self.sink.value)
+                k = np.asarray(self.sink.value)
+                new /= 1.0 + dt * k
+                k_max = float(np.max(k)) if k.size else 0.0
             set_values(self.var, new)
+            self._report(SolveReport("diagonal", rhs_sum=rhs, norm_A=1.0 + dt * k_max, n=n))
             return new
         comm = self.var.mesh.communicator  # all ranks take the same branches (collective)
         if self.source is None and not comm.any(np.asarray(self.var.value) != 0):
+            self._report(SolveReport("zero", n=n))
             return values(self.var)  # a zero field stays zero (FiPy's criterion would divide 0/0)
         old = values(self.var)
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore")  # convergence is judged below, on the result
-            self._equation.solve(var=self.var, dt=dt, solver=self._solver)
-        conv = getattr(self._solver, "convergence", None)
-        self.iterations += int(getattr(conv, "iterations", 0) or 0)
-        self.solves += 1
+        report = self._fipy_solve(dt, self._solver, self.config.method, n)
         new = values(self.var)
         if self.config.method != "lu" and not comm.all(np.isfinite(new)):
             # CG breaks down (0/0) when its start is already the solution, e.g. a diffusion
             # coefficient that vanishes everywhere: solve that step directly instead.
             set_values(self.var, old)
-            self._equation.solve(var=self.var, dt=dt, solver=LinearLUSolver())
+            report = self._fipy_solve(dt, LinearLUSolver(), "lu", n)
             self.fallbacks += 1
             new = values(self.var)
+        self._report(report)
+        if not report.converged:
+            raise not_converged(
+                self.name, report, self.config.tolerance, self.config.max_iterations
+            )
         return new
+
+    def _fipy_solve(self, dt: float, solver, method: str, n: int) -> SolveReport:
+        """One FiPy solve; its `SolveReport` in the model's scaling (FiPy's system is that one
+        multiplied by V/dt, V the cell area)."""
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")  # FiPy's DivergenceWarning: judged below instead
+            self._equation.solve(var=self.var, dt=dt, solver=solver)
+        conv = solver.convergence
+        got = solver.measured
+        scale = dt / float(np.asarray(self.var.mesh.cellVolumes).flat[0])
+        direct = method == "lu"
+        r0 = got["r0"]
+        residual = None
+        if not direct:
+            res = float(conv.residual)
+            residual = res / r0 if r0 > 0 and np.isfinite(res) else None
+        return SolveReport(
+            method,
+            converged=direct or (isinstance(conv, _FipyConverged) and residual is not None),
+            iterations=int(getattr(conv, "iterations", 0) or 0),
+            residual=residual,
+            allowed=0.0 if direct else self.config.tolerance * r0 * scale,
+            rhs_sum=got["rhs_sum"] * scale,
+            norm_A=got["norm_A"] * scale,
+            n=n,
+        )
+
+    def _report(self, report: SolveReport) -> None:
+        self.report = report
+        self.stats.add(report)
 
 
 class FipyEquation:
@@ -284,6 +352,8 @@ class FipyEquation:
     iterations = property(lambda self: self.equation.iterations)
     solves = property(lambda self: self.equation.solves)
     fallbacks = property(lambda self: self.equation.fallbacks)
+    stats = property(lambda self: self.equation.stats)
+    report = property(lambda self: self.equation.report)
 
     def solve(self, f_old: np.ndarray, dt: float) -> np.ndarray:
         self.sync()

@@ -13,11 +13,12 @@ All kernels are compiled on first use (``cache=True``: the compiled code is kept
 
 Sums
 ----
-Totals that enter mass conservation (`clip_sum`, `scale_gain`, `total`) are accumulated in
-blocks of 128 terms whose partial sums are added with Neumaier's compensated summation: the
-error is at most about 128 ε × Σ|terms| (numpy's pairwise sum: about ε log₂(n) × Σ|terms|).
-The CG's inner products (`dot`, ``*_dot``, the norms of `residual_norms`) are plain sequential
-sums: they only steer the iteration and its stopping test, as the numpy sums they replace did.
+Totals that enter mass conservation (`clip_sum`, `weighted_total`, `scale_gain`, `total`) are
+accumulated in blocks of 128 terms whose partial sums are added with Neumaier's compensated
+summation: the error is at most about 128 ε × Σ|terms| (numpy's pairwise sum: about
+ε log₂(n) × Σ|terms|). The CG's inner products (`dot`, ``*_dot``, the norms of
+`residual_norms`) are plain sequential sums: they only steer the iteration and its stopping
+test, as the numpy sums they replace did.
 
 Random numbers: `demographic` draws from the numpy Generator it is given (numba's support for
 ``numpy.random.Generator``: the same bit stream, so the Generator's state, checkpoints and seeds
@@ -53,6 +54,7 @@ __all__ = [
     "update_direction",
     "update_direction_split",
     "update_xr",
+    "weighted_total",
     "SMALL_MEAN",
 ]
 
@@ -132,6 +134,30 @@ def clip_sum(f, w, wscale):
                 part += v * (1.0 + wscale * w[k])
             else:
                 part += v
+        s, comp = _add(s, comp, part)
+        i = stop
+    return s + comp
+
+
+@njit(cache=True)
+def weighted_total(f, w, wscale):
+    """Σ f·(1 + wscale·w) (w: 1-D or empty: Σ f), f unchanged: `clip_sum` without the clip.
+
+    The reference is ``(f * (1 + wscale * w)).sum()``; blocked, compensated summation.
+    """
+    n = f.size
+    weighted = w.size > 0
+    s = 0.0
+    comp = 0.0
+    i = 0
+    while i < n:
+        stop = min(i + _BLOCK, n)
+        part = 0.0
+        for k in range(i, stop):
+            if weighted:
+                part += f[k] * (1.0 + wscale * w[k])
+            else:
+                part += f[k]
         s, comp = _add(s, comp, part)
         i = stop
     return s + comp

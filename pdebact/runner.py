@@ -36,7 +36,7 @@ from typing import Any
 import numpy as np
 
 from .builder import build
-from .errors import SceneError
+from .errors import SceneError, SolverError
 from .guard import Guard
 from .observables import ContinuumSampler, bacteria_fraction
 from .pictures import save_colony_png, save_fraction_png, save_observables_plot
@@ -396,7 +396,10 @@ class _Run:
             run_rows=np.int64(len(self.log.rows)),
             sampler=np.asarray(self.sampler.state(), dtype=float),
             scene_name=np.str_(self.scene.name),
+            guard=self.guard.state(),
         )
+        if self.csv is not None:
+            self.csv.sync()  # the rows the checkpoint counts are on disk before it is
         with atomic_path(self.out_dir / CHECKPOINT) as tmp:
             with open(tmp, "wb") as fh:
                 np.savez(fh, **arrays)
@@ -424,6 +427,12 @@ class _Run:
                     while self.i < n:
                         try:
                             model.step(h)
+                        except SolverError as exc:  # a failed solve (all ranks alike)
+                            if not partitioned:  # a NaN or negative value is named first
+                                self.guard.fields(model, self.scene.kind)
+                            err = exc.at(model.t)
+                            err.collective = partitioned
+                            raise err from None
                         except (ValueError, FloatingPointError, ZeroDivisionError):
                             if not partitioned:  # the guard is collective when partitioned
                                 self.guard(model, self.scene.kind)  # names what broke
@@ -456,8 +465,11 @@ class _Run:
                         raise self.interrupted()
         finally:
             bar.close()
-            if self.csv is not None:
-                self.csv.close()
+
+    def close(self) -> None:
+        """Close the CSV writer (idempotent)."""
+        if self.csv is not None:
+            self.csv.close()
 
     def finish(self, t_start: float) -> RunResult:
         observables = self.log.arrays()
@@ -532,11 +544,14 @@ def run(
 
     out_dir = _on_root(comm, prepare) if out is not None else None
     r = _Run(scene, out_dir, progress, comm)
-    if out_dir is not None and r.root:
-        r.csv = CsvWriter(out_dir / "observables.csv", r.sampler.columns)
-    r.open_vtk()
-    r.sample()
-    r.loop()
+    try:
+        if out_dir is not None and r.root:
+            r.csv = CsvWriter(out_dir / "observables.csv", r.sampler.columns)
+        r.open_vtk()
+        r.sample()
+        r.loop()
+    finally:
+        r.close()
     return r.finish(t_start)
 
 
@@ -581,6 +596,8 @@ def resume(out: str | os.PathLike, progress: bool | None = None) -> RunResult:
     except (KeyError, ValueError) as exc:
         raise SceneError(str(out_dir / CHECKPOINT), f"does not fit the scene: {exc}") from None
     r.sampler.set_state(arrays["sampler"])
+    if "guard" in arrays:  # checkpoints before the guard's state was kept: from here
+        r.guard.set_state(arrays["guard"])
     r.k, r.i, r.last_checkpoint_t = k, i, r.model.t
     r.last_snapshot_t = r.model.t
     # keep the observables written up to the checkpoint, drop any later rows
@@ -594,10 +611,13 @@ def resume(out: str | os.PathLike, progress: bool | None = None) -> RunResult:
     for j in range(rows):
         r.log.write({c: old[c][j] for c in r.sampler.columns})
     r.comm.Barrier()  # every rank has read the file before rank 0 rewrites it
-    if r.root:
-        lines = csv_path.read_text(encoding="utf-8").splitlines(keepends=True)
-        atomic_write_text(csv_path, "".join(lines[: rows + 1]))  # header + the rows kept
-        r.csv = CsvWriter(csv_path, r.sampler.columns, append=True)
-    r.open_vtk(resume=True)
-    r.loop()
+    try:
+        if r.root:
+            lines = csv_path.read_text(encoding="utf-8").splitlines(keepends=True)
+            atomic_write_text(csv_path, "".join(lines[: rows + 1]))  # header + the rows kept
+            r.csv = CsvWriter(csv_path, r.sampler.columns, append=True)
+        r.open_vtk(resume=True)
+        r.loop()
+    finally:
+        r.close()
     return r.finish(t_start)

@@ -83,6 +83,7 @@ import scipy.fft as sfft
 from scipy.linalg import lapack
 
 from . import kernels
+from .guard import SolveReport, SolveStats, not_converged
 
 if TYPE_CHECKING:  # the grid type only; importing fvm would import FiPy
     from .fvm import Grid
@@ -349,7 +350,8 @@ class SpectralEquation:
     tolerance, max_iterations
         Conjugate-gradient stopping rule ``||r|| <= tolerance · ||r0||`` (r0 the residual of the
         initial guess f_old, as FiPy's ``criterion="initial"``) and iteration limit; a
-        `RuntimeError` is raised when the limit is reached. Direct paths ignore them.
+        `pdebact.errors.SolverError` (a `RuntimeError`) naming the equation and its residual is
+        raised when the limit is reached. Direct paths ignore them.
     transform : {"lines", "dct"}, keyword only
         Exact constant-coefficient solve: x transform + tridiagonal elimination in y (default;
         faster, and componentwise accurate along y), or the 2D DCT/FFT diagonalisation. A doubly
@@ -358,6 +360,8 @@ class SpectralEquation:
         Threads for scipy.fft (1: the machine is shared).
     preconditioner : {"auto", "spectral", "blend", "jacobi"}, keyword only
         PCG preconditioner (see `_setup_preconditioner`); "auto" chooses per solve.
+    name : str, keyword only
+        The field, for error messages (``"c"``, ``"rho_B"``).
 
     Attributes
     ----------
@@ -366,6 +370,9 @@ class SpectralEquation:
     iterations, solves : int
         Totals of PCG iterations and of linear solves (direct, tridiagonal and PCG solves; the
         zero and diagonal shortcuts are not counted; direct solves add 0 iterations).
+    report : `pdebact.guard.SolveReport`
+        How the last solve ended (converged, residual, what the mass fix-up may do after it);
+        ``stats`` (`pdebact.guard.SolveStats`) sums them up.
     last_method, last_iterations, last_preconditioner
         How the last step was solved (see the module docstring), with how many PCG iterations
         and which preconditioner.
@@ -397,6 +404,7 @@ class SpectralEquation:
         transform: str = "lines",
         workers: int = 1,
         preconditioner: str = "auto",
+        name: str = "f",
     ) -> None:
         if weight is not None and diffusion is None:
             raise ValueError("a diffusion weight needs a diffusion coefficient")
@@ -412,8 +420,9 @@ class SpectralEquation:
         self.source = source
         self.tolerance = float(tolerance)
         self.max_iterations = int(max_iterations)
-        self.iterations = 0
-        self.solves = 0
+        self.name = str(name)
+        self.stats = SolveStats()
+        self.report: SolveReport | None = None
         self.last_method = ""
         self.last_iterations = 0
         self.last_preconditioner = ""
@@ -422,6 +431,15 @@ class SpectralEquation:
         self.preconditioner = preconditioner
         self._constant = ConstantSolver(grid, transform, workers)
         self._work: dict[str, np.ndarray] = {}  # work arrays, allocated on first use
+
+    iterations = property(lambda self: self.stats.iterations)
+    solves = property(lambda self: self.stats.solves)
+
+    def _report(self, method: str, b: np.ndarray | None = None, norm_A: float = 1.0, **kw):
+        """Set `report` (``rhs_sum`` = Σb of the right-hand side ``b``, before it is solved)."""
+        rhs = 0.0 if b is None else kernels.total(b)
+        self.report = SolveReport(method, rhs_sum=rhs, norm_A=norm_A, n=self.n, **kw)
+        self.stats.add(self.report)
 
     @property
     def terms(self) -> tuple[str, ...]:
@@ -460,6 +478,7 @@ class SpectralEquation:
 
         if not _any(f_old) and (s is None or not _any(s)):
             self.last_method = "zero"
+            self._report("zero")
             b = self._result(out)
             b.fill(0.0)
             return b  # zeros (FiPy's relative criterion would divide 0 by 0)
@@ -484,15 +503,18 @@ class SpectralEquation:
         else:
             kernels.add_scaled(f_old, dt, s, b)  # b = f_old + dt s, one pass
 
+        k_max = 0.0 if k is None else float(np.max(k))
         if D == 0.0:
             self.last_method = "diagonal"
+            self._report("diagonal", b, 1.0 + dt * k_max)
             if k is not None:
                 b /= 1.0 + dt * k
             return b
 
-        self.solves += 1
         if w is None and (k is None or k_const is not None):
             self.last_method = "direct"
+            g = dt * D * (1.0 / self.dx**2 + 1.0 / self.dy**2)
+            self._report("direct", b, 1.0 + dt * k_max + 4.0 * g)
             self._constant.prepare(1.0 + dt * (k_const or 0.0), dt * D)
             b2 = b.reshape(self.ny, self.nx)
             self._constant.solve(b2, out=b2)
@@ -508,6 +530,7 @@ class SpectralEquation:
         cx, cy = self._face_coefficients(D, w, dt)
         if self.nx == 1 and not self.periodic_y:
             self.last_method = "tridiagonal"
+            self._report("tridiagonal", b, self._norm_bound(diag, cx, cy))
             x = self._solve_column(b, diag, cy)
             if b is not x:
                 np.copyto(b, x)
@@ -739,6 +762,15 @@ class SpectralEquation:
         z += tmp
 
     @staticmethod
+    def _norm_bound(diag, cx, cy) -> float:
+        """max diag + 4 (max c_x + max c_y) ≥ ‖A‖∞ (each row: diag + twice its face sum)."""
+
+        def top(v) -> float:
+            return 0.0 if v is None or np.size(v) == 0 else float(np.max(v))
+
+        return top(diag) + 4.0 * (top(cx) + top(cy))
+
+    @staticmethod
     def _roundoff_floor(b_norm: float, x_norm: float, diag, cx, cy) -> float:
         """The residual that round-off alone leaves when b − A x is evaluated at x.
 
@@ -748,10 +780,7 @@ class SpectralEquation:
         huge D·dt/dx²) cannot succeed; 64 × that bound is accepted as converged instead.
         """
 
-        def top(v) -> float:
-            return 0.0 if v is None else float(np.max(v))
-
-        scale = top(diag) + 4.0 * (top(cx) + top(cy))
+        scale = SpectralEquation._norm_bound(diag, cx, cy)
         eps = np.finfo(float).eps
         return 64.0 * eps * (b_norm + scale * x_norm)
 
@@ -771,9 +800,12 @@ class SpectralEquation:
         shape = (self.ny, self.nx)
         op = self._operator(diag, cx, cy)
         B2, X2, R2 = b.reshape(shape), x.reshape(shape), r.reshape(shape)
+        rhs_sum = kernels.total(b)
+        norm_A = self._norm_bound(diag, cx, cy)
         rr, bb, xx = kernels.residual_norms(B2, X2, *op, R2)
         rnorm0 = math.sqrt(rr)
         if rnorm0 == 0.0:
+            self._report("pcg", b, norm_A, residual=0.0)
             return x
         kind, data = self._setup_preconditioner(diag, cx, cy)
         e = data.get("e")
@@ -783,6 +815,7 @@ class SpectralEquation:
         restart = True
         rr = rnorm0 * rnorm0
         it = 0
+        converged = False
         while it < self.max_iterations:
             it += 1
             if restart:
@@ -800,9 +833,11 @@ class SpectralEquation:
             rr = kernels.update_xr(alpha, p, q, x, r)  # x += alpha p, r -= alpha q
             if math.sqrt(rr) <= target:
                 if w is None:
+                    converged = True
                     break
                 rr = kernels.residual(B2, X2, *op, R2)  # the true residual
                 if math.sqrt(rr) <= target:
+                    converged = True
                     break
                 restart = True
                 continue
@@ -815,14 +850,14 @@ class SpectralEquation:
                 kernels.update_direction_split(beta, z, p, w, r)
             p, z = z, p
             rz = rz_new
-        else:
-            self.iterations += it
-            self.last_iterations = it
-            raise RuntimeError(
-                f"spectral PCG did not reach tolerance {self.tolerance:g} in "
-                f"{self.max_iterations} iterations (residual "
-                f"{math.sqrt(rr) / rnorm0:.3g} of the initial)"
-            )
-        self.iterations += it
         self.last_iterations = it
+        residual = math.sqrt(rr) / rnorm0
+        self.report = SolveReport(
+            "pcg", converged=bool(converged and math.isfinite(residual)), iterations=it,
+            residual=residual if math.isfinite(residual) else None, allowed=target,
+            rhs_sum=rhs_sum, norm_A=norm_A, n=self.n,
+        )  # fmt: skip
+        self.stats.add(self.report)
+        if not self.report.converged:
+            raise not_converged(self.name, self.report, self.tolerance, self.max_iterations)
         return x

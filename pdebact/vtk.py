@@ -38,7 +38,6 @@ from __future__ import annotations
 
 import os
 import re
-import tempfile
 import xml.etree.ElementTree as ET
 from collections.abc import Iterable, Mapping
 from pathlib import Path
@@ -46,6 +45,8 @@ from typing import Any
 from xml.sax.saxutils import quoteattr
 
 import numpy as np
+
+from .writers import atomic_path
 
 __all__ = [
     "CAP_POINTS",
@@ -279,21 +280,10 @@ def write_pvd(path: str | os.PathLike, frames: Iterable[tuple[float, str | os.Pa
 
 
 def _atomic(path: Path, write: Any) -> None:
-    """Call ``write(tmp)`` on a temporary file beside ``path``, then rename it to ``path``.
-
-    The temporary file is flushed to disk before the rename and removed on failure.
-    """
-    fd, tmp_name = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    os.close(fd)
-    tmp = Path(tmp_name)
-    try:
+    """Call ``write(tmp)`` on a temporary file beside ``path``, then make it ``path`` durably
+    (`pdebact.writers.atomic_path`: fsync, rename, fsync of the folder)."""
+    with atomic_path(path) as tmp:
         write(tmp)
-        with open(tmp, "rb") as fh:
-            os.fsync(fh.fileno())
-        os.replace(tmp, path)
-    finally:
-        if tmp.exists():
-            tmp.unlink()
 
 
 def _as_time(t: float) -> float:

@@ -15,18 +15,44 @@ from pathlib import Path
 import numpy as np
 
 
+def fsync_dir(path: str | os.PathLike) -> None:
+    """Flush a directory's entries (a rename into it) to disk; a no-op where not supported."""
+    try:
+        fd = os.open(path, os.O_RDONLY)
+    except OSError:  # pragma: no cover - platforms without directory file descriptors
+        return
+    try:
+        os.fsync(fd)
+    except OSError:  # pragma: no cover - file systems that refuse fsync on directories
+        pass
+    finally:
+        os.close(fd)
+
+
+def fsync_file(path: str | os.PathLike) -> None:
+    """Flush a file's contents to disk."""
+    with open(path, "rb") as fh:
+        os.fsync(fh.fileno())
+
+
 @contextlib.contextmanager
 def atomic_path(path: str | os.PathLike) -> Iterator[Path]:
-    """Yield a temporary path beside ``path``; on success rename it to ``path`` atomically.
+    """Yield a temporary path beside ``path``; on success make it ``path``, durably.
 
-    A run killed while writing leaves either the previous file or none, never a truncated one.
+    The caller writes the temporary file; then its contents are flushed to disk (fsync), it is
+    renamed over ``path`` (atomic) and the directory entry is flushed too. A run killed, or a
+    machine that loses power, while writing leaves either the previous file or the new one,
+    never a truncated one; the temporary file is removed on failure. The one atomic-write
+    helper of the package (`atomic_write_text`, the checkpoint, `pdebact.vtk`).
     """
     path = Path(path)
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
     os.close(fd)
     try:
         yield Path(tmp)
+        fsync_file(tmp)
         os.replace(tmp, path)
+        fsync_dir(path.parent)
     finally:
         if os.path.exists(tmp):
             os.unlink(tmp)
@@ -60,8 +86,14 @@ class CsvWriter:
         self._fh.write(",".join(_fmt(row[c]) for c in self.columns) + "\n")
         self._fh.flush()
 
+    def sync(self) -> None:
+        """Flush the rows written so far to disk (before a checkpoint that counts them)."""
+        self._fh.flush()
+        os.fsync(self._fh.fileno())
+
     def close(self) -> None:
-        self._fh.close()
+        if not self._fh.closed:
+            self._fh.close()
 
 
 class MemoryLog:

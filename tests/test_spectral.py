@@ -526,7 +526,7 @@ def test_pcg_iterations_nonlinear_256():
 def test_max_iterations_raises():
     grid, rho, c = front_fields(32, 1.0)
     eq = SpectralEquation(grid, 0.1, sink=lambda: 50.0 * rho, max_iterations=1)
-    with pytest.raises(RuntimeError, match="did not reach tolerance") as info:
+    with pytest.raises(RuntimeError, match="did not converge") as info:
         eq.solve(c, 0.05)
     assert "\n" not in str(info.value)
 
