@@ -43,6 +43,7 @@ from typing import Any
 import numpy as np
 
 from . import fvm, kernels, stepping
+from .backends import choose_backend, choose_linear_method  # noqa: F401 (re-exported)
 from .guard import FixUpLog
 from .keyed_noise import keyed_demographic_step
 from .mpi import SerialComm, world
@@ -64,44 +65,6 @@ def initial_fields(
         y = (gids // grid.nx + 0.5) * grid.dy
     rho_b = 0.5 * (1.0 - np.tanh(a * (y - b)))
     return rho_b, C0 * (1.0 - rho_b)
-
-
-def choose_linear_method(method: str, tolerance: float, sigma: float | None, dt: float) -> str:
-    r"""Resolve ``solver.method = "auto"`` to ``"lu"`` (direct) or ``"cg"`` (conjugate gradients).
-
-    An iterative solve leaves an error of about ``tolerance`` × the solution's norm in every
-    cell, of either sign. Ahead of a pulled front the true :math:`\rho_B` is exponentially small,
-    and the positive errors are seeds that grow at the rate :math:`\gamma C_0`: in a mean-field
-    run they ignite the plate ahead of the front (measured: a front speed 3.16 instead of 1.95 at
-    dx = 0.125, CG at tolerance 1e-10). A direct LU solve of these M-matrices with non-negative
-    right-hand sides adds and divides only non-negative numbers, so every cell keeps its relative
-    accuracy. With noise, the Dornic step removes any bacteria fraction far below its cut-off
-    :math:`1/\lambda = \sigma^2\Delta t/2` in the same step, so CG is safe when that cut-off is at
-    least 1000 × the tolerance. ``"auto"`` picks CG exactly then, and LU otherwise.
-    """
-    if method != "auto":
-        return method
-    if sigma is not None and 0.5 * sigma**2 * dt >= 1e3 * tolerance:
-        return "cg"
-    return "lu"
-
-
-def choose_backend(backend: str, method: str, nonlinear: bool, nx: int) -> str:
-    """Resolve ``solver.backend = "auto"``: the fast spectral layer wherever it is accurate.
-
-    `pdebact.spectral` solves the same discrete equations as FiPy builds, per step ≈ 50× faster
-    than FiPy's CG for sNB and ≈ 30× for sNBNL at 1024² (`pdebact bench`). Its direct solve of
-    constant-coefficient diffusion (a DCT or FFT along x, tridiagonal solves along y) keeps every
-    cell's relative accuracy ahead of a front that is planar along y, as LU does; its
-    preconditioned CG (nutrient, nonlinear diffusion) has the same absolute errors as FiPy's
-    CG. So "auto" is "spectral" unless the run needs LU for a pulled field solved by CG: a
-    mean-field (``method`` resolved to "lu") nonlinear bacteria diffusion on more than one column.
-    """
-    if backend != "auto":
-        return backend
-    if method == "lu" and nonlinear and nx > 1:
-        return "fipy"
-    return "spectral"
 
 
 _EMPTY = np.empty(0)  # "no weights" for `kernels.clip_sum`

@@ -102,10 +102,6 @@ AGENT_INITIAL = {
     "cells": Param("cells", default=None, doc="cells: list of [x, y, theta, l] rows"),
 }
 
-#: FiPy holds about 1.7 kB per cell for two equations with CG (measured, notes/stack.md);
-#: the estimate keeps a margin for the solver's work arrays and the output.
-FIPY_BYTES_PER_CELL = 2500
-
 
 @dataclass(frozen=True)
 class KindSpec:
@@ -403,7 +399,7 @@ def scene_from_dict(
         raise SceneError("scene.dt", f"is longer than scene.t_end ({dt} > {t_end})")
 
     if kind == "continuum":
-        _check_continuum(domain, initial, check_memory, solver, effects)
+        _check_continuum(domain, initial, check_memory, solver, effects, float(dt))
     else:
         if solver["backend"] == "petsc":
             raise SceneError(
@@ -427,8 +423,41 @@ def scene_from_dict(
     )
 
 
+def continuum_backend(domain: Mapping, solver: Mapping, effects: Mapping, dt: float) -> str:
+    """The backend a continuum scene will run on (``solver.backend = "auto"`` resolved as
+    `pdebact.backends.choose_backend` does for the model) and whether its bacteria diffusion is
+    nonlinear."""
+    from .backends import choose_backend, choose_linear_method
+
+    nonlinear = bool(effects.get("bacteria_diffusion", {}).get("nonlinear", False))
+    method = solver["method"]
+    if solver["backend"] == "auto" and method == "auto" and nonlinear and domain["nx"] > 1:
+        sigma = None
+        if "noise" in effects:
+            from .noise import noise_sigma
+
+            noise = effects["noise"]
+            cell = (domain["Lx"] / domain["nx"]) * (domain["Ly"] / domain["ny"])
+            sigma = noise_sigma(noise["mu"], noise.get("scaling", "lattice"), cell)
+        method = choose_linear_method(method, solver["tolerance"], sigma, dt)
+    return choose_backend(solver["backend"], method, nonlinear, domain["nx"])
+
+
+def memory_needed(domain: Mapping, solver: Mapping, effects: Mapping, dt: float) -> int:
+    """Bytes a continuum scene needs on one process: cells × the measured bytes per cell of its
+    backend and model (`pdebact.backends.bytes_per_cell`)."""
+    from .backends import bytes_per_cell
+
+    backend = continuum_backend(domain, solver, effects, dt)
+    nonlinear = bool(effects.get("bacteria_diffusion", {}).get("nonlinear", False))
+    return domain["nx"] * domain["ny"] * bytes_per_cell(backend, nonlinear)
+
+
+_BACKEND_NAMES = {"spectral": "the spectral solver", "fipy": "the FiPy solver", "petsc": "FiPy"}
+
+
 def _check_continuum(
-    domain: dict, initial: dict, check_memory: bool, solver: dict, effects: dict
+    domain: dict, initial: dict, check_memory: bool, solver: dict, effects: dict, dt: float
 ) -> None:
     if domain["boundary"] == "periodic-x" and domain["nx"] < 3:
         raise SceneError("domain.nx", "a periodic-x grid needs at least 3 cells across")
@@ -440,16 +469,16 @@ def _check_continuum(
         from .mpi import launched_ranks, launched_ranks_here
 
         share = launched_ranks_here() / launched_ranks()
-    ncells = domain["nx"] * domain["ny"]
     if check_memory:
-        need = ncells * FIPY_BYTES_PER_CELL * share
+        need = memory_needed(domain, solver, effects, dt) * share
         have = _memory_available()
         if need > have:
             here = " on this machine (its share of the MPI ranks)" if share < 1 else ""
+            with_ = _BACKEND_NAMES[continuum_backend(domain, solver, effects, dt)]
             raise SceneError(
                 "domain",
                 f"a {domain['nx']}x{domain['ny']} grid needs about {need / 2**30:.1f} GiB{here} "
-                f"with the FiPy solver, but {have / 2**30:.1f} GiB is available",
+                f"with {with_}, but {have / 2**30:.1f} GiB is available",
             )
 
 

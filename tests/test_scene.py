@@ -165,3 +165,65 @@ def test_cli_refusal_exits_2_with_one_line(args, key, tmp_path):
     lines = proc.stderr.strip().splitlines()
     assert len(lines) == 1 and key in lines[0] and "Traceback" not in proc.stderr
     assert not (tmp_path / "o").exists()  # refused before any work
+
+
+# ------------------------------------------------------------------ memory per backend and model
+
+BIG = {"domain.nx": 4096, "domain.ny": 4096}
+
+
+@pytest.fixture
+def eight_gib(monkeypatch):
+    """A machine with 8 GiB available."""
+    import pdebact.scene as scene_module
+
+    monkeypatch.setattr(scene_module, "_memory_available", lambda: 8 * 2**30)
+
+
+def test_memory_4096_spectral_accepted_fipy_refused(eight_gib):
+    sc = load_scene("snb-front", overrides={**BIG, "solver.backend": "spectral"})
+    assert sc.domain.nx == 4096  # accepted: 4096² × 160 B = 2.5 GiB
+    load_scene("snb-front", overrides=BIG)  # "auto" runs sNB on the spectral layer too
+    with pytest.raises(pdebact.SceneError, match=r"39\.1 GiB with the FiPy solver"):
+        load_scene("snb-front", overrides={**BIG, "solver.backend": "fipy"})
+
+
+def test_memory_auto_mean_field_nbnl_is_charged_as_fipy(eight_gib):
+    """The one configuration where "auto" picks FiPy (mean-field NBNL, nx > 1) is charged so."""
+    nbnl = {**BIG, "effects.noise": False, "effects.bacteria_diffusion.nonlinear": True}
+    with pytest.raises(pdebact.SceneError, match="with the FiPy solver"):
+        load_scene("snb-front", overrides=nbnl)
+    sc = load_scene("snb-front", overrides={**nbnl, "solver.method": "cg"})  # spectral PCG
+    assert sc.solver.method == "cg"
+
+
+@pytest.mark.parametrize("nonlinear", [False, True], ids=["sNB", "sNBNL"])
+def test_spectral_bytes_per_cell_cover_what_is_measured(nonlinear):
+    """The charge per cell is at least the traced peak of building and stepping the model (numpy
+    arrays are traced by tracemalloc; pocketfft's own buffers are not, so the README's RSS
+    measurement is the reference and this checks the charge cannot fall below the arrays)."""
+    import gc
+    import tracemalloc
+
+    from pdebact.backends import bytes_per_cell
+
+    n = 256
+    over = {"domain.nx": n, "domain.ny": n, "solver.backend": "spectral", "output.png": False}
+    over["effects.bacteria_diffusion.nonlinear"] = nonlinear
+    sc = load_scene("snb-front", overrides=over)
+    warm = pdebact.build(load_scene("snb-front", overrides={**over, "domain.nx": 8, "domain.ny": 8}))
+    warm.step(sc.dt)  # compile outside the trace
+    del warm
+    gc.collect()
+    tracemalloc.start()
+    try:
+        m = pdebact.build(sc)
+        for _ in range(3):
+            m.step(sc.dt)
+        peak = tracemalloc.get_traced_memory()[1]
+    finally:
+        tracemalloc.stop()
+    measured = peak / n**2
+    charged = bytes_per_cell("spectral", nonlinear)
+    assert measured <= charged  # measured 147 (sNB), 205 (sNBNL)
+    assert charged <= 1.3 * measured  # and not a blanket over-estimate

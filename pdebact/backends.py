@@ -1,0 +1,70 @@
+"""Which solver a continuum scene runs on, and how much memory that takes (no FiPy import).
+
+`choose_linear_method` and `choose_backend` resolve ``solver.method`` and ``solver.backend =
+"auto"``; `bytes_per_cell` is the measured memory of each backend and model, which the scene
+check (`pdebact.scene`) charges before any work starts. Nothing here imports FiPy: FiPy's solver
+suite is fixed at its first import (`pdebact.solver_suite`), after the scene is checked.
+"""
+
+from __future__ import annotations
+
+#: Resident bytes per grid cell of a continuum model (fields, equations, solver work arrays),
+#: measured as the growth of the peak resident set over `pdebact.build` and three steps of a
+#: noisy scene (``ru_maxrss``; the same within 2 % as ``tracemalloc``'s peak for the spectral
+#: layer); the command is in README "Performance". FiPy: 2079 (NB) and 2157 (NBNL) at 512²;
+#: spectral: 144 (linear bacteria diffusion: direct solves and the nutrient's PCG) and 201
+#: (nonlinear: PCG with face-coefficient arrays) at 256², 512² and 2048². Each value keeps a
+#: margin of about 10 % (FiPy: 15 %) for the output.
+BYTES_PER_CELL = {
+    ("fipy", False): 2500,
+    ("fipy", True): 2500,
+    ("spectral", False): 160,
+    ("spectral", True): 224,
+}
+
+
+def bytes_per_cell(backend: str, nonlinear: bool) -> int:
+    """Memory per grid cell of a continuum model on ``backend`` (resolved: "spectral", "fipy" or
+    "petsc", which holds FiPy's objects on each rank); ``nonlinear``: bacteria diffusion
+    :math:`D_B\\nabla\\cdot(c\\nabla\\rho_B)` (NBNL, sNBNL)."""
+    key = "spectral" if backend == "spectral" else "fipy"
+    return BYTES_PER_CELL[(key, bool(nonlinear))]
+
+
+def choose_linear_method(method: str, tolerance: float, sigma: float | None, dt: float) -> str:
+    r"""Resolve ``solver.method = "auto"`` to ``"lu"`` (direct) or ``"cg"`` (conjugate gradients).
+
+    An iterative solve leaves an error of about ``tolerance`` × the solution's norm in every
+    cell, of either sign. Ahead of a pulled front the true :math:`\rho_B` is exponentially small,
+    and the positive errors are seeds that grow at the rate :math:`\gamma C_0`: in a mean-field
+    run they ignite the plate ahead of the front (measured: a front speed 3.16 instead of 1.95 at
+    dx = 0.125, CG at tolerance 1e-10). A direct LU solve of these M-matrices with non-negative
+    right-hand sides adds and divides only non-negative numbers, so every cell keeps its relative
+    accuracy. With noise, the Dornic step removes any bacteria fraction far below its cut-off
+    :math:`1/\lambda = \sigma^2\Delta t/2` in the same step, so CG is safe when that cut-off is at
+    least 1000 × the tolerance. ``"auto"`` picks CG exactly then, and LU otherwise.
+    """
+    if method != "auto":
+        return method
+    if sigma is not None and 0.5 * sigma**2 * dt >= 1e3 * tolerance:
+        return "cg"
+    return "lu"
+
+
+def choose_backend(backend: str, method: str, nonlinear: bool, nx: int) -> str:
+    """Resolve ``solver.backend = "auto"``: the fast spectral layer wherever it is accurate.
+
+    `pdebact.spectral` solves the same discrete equations as FiPy builds, per step ≈ 50× faster
+    than FiPy's CG for sNB and ≈ 30× for sNBNL at 1024² (`pdebact bench`). Its direct solve of
+    constant-coefficient diffusion (a DCT or FFT along x, tridiagonal solves along y) keeps every
+    cell's relative accuracy ahead of a front that is planar along y, as LU does; its
+    preconditioned CG (nutrient, nonlinear diffusion) has the same absolute errors as FiPy's
+    CG. So "auto" is "spectral" unless the run needs LU for a pulled field solved by CG: a
+    mean-field (``method`` resolved to "lu") nonlinear bacteria diffusion on more than one column.
+    """
+    if backend != "auto":
+        return backend
+    if method == "lu" and nonlinear and nx > 1:
+        return "fipy"
+    return "spectral"
+
