@@ -211,7 +211,8 @@ def test_spectral_bytes_per_cell_cover_what_is_measured(nonlinear):
     over = {"domain.nx": n, "domain.ny": n, "solver.backend": "spectral", "output.png": False}
     over["effects.bacteria_diffusion.nonlinear"] = nonlinear
     sc = load_scene("snb-front", overrides=over)
-    warm = pdebact.build(load_scene("snb-front", overrides={**over, "domain.nx": 8, "domain.ny": 8}))
+    small = {**over, "domain.nx": 8, "domain.ny": 8}
+    warm = pdebact.build(load_scene("snb-front", overrides=small))
     warm.step(sc.dt)  # compile outside the trace
     del warm
     gc.collect()
