@@ -67,4 +67,3 @@ def choose_backend(backend: str, method: str, nonlinear: bool, nx: int) -> str:
     if method == "lu" and nonlinear and nx > 1:
         return "fipy"
     return "spectral"
-
