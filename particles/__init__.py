@@ -13,7 +13,7 @@ relaxation), :mod:`~particles.growth` (growth and division), :mod:`~particles.gr
 :mod:`~particles.bench` (throughput benchmark).
 """
 
-from . import _cache  # noqa: F401  (first: clears stale numba caches)
+from . import _cache  # noqa: F401  (first: numba caches keyed by all kernel sources)
 from .colony import advance
 from .forces import (
     contact_forces,

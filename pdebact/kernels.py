@@ -9,7 +9,10 @@ numbers; only the order of summation in reductions differs (each reduction is do
 `tests/test_kernels.py` compares every kernel with a plain-numpy reference.
 
 All kernels are compiled on first use (``cache=True``: the compiled code is kept in
-``pdebact/__pycache__`` between processes) and run in the calling thread.
+``pdebact/__pycache__`` between processes) and run in the calling thread. The caches of this
+package's kernels are keyed by the sources of all its kernel modules
+(`particles._cache.key_caches_by_sources`), so a kernel that calls one of another module
+(``keyed_noise`` calls `put_minority`) is recompiled when either changes.
 
 Sums
 ----
@@ -29,10 +32,16 @@ numbers; its ``poisson`` does not (see `poisson_ptrs`), so the kernel has its ow
 from __future__ import annotations
 
 import math
+import os
 
 import numpy as np
 from numba import njit, types
 from numba.extending import overload
+
+from particles._cache import key_caches_by_sources
+
+# before any @njit(cache=True) of this package is decorated (kernels, keyed_noise)
+key_caches_by_sources(os.path.dirname(os.path.abspath(__file__)))
 
 __all__ = [
     "add_scaled",
