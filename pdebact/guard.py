@@ -166,6 +166,8 @@ class FixUpLog:
 
     def __init__(self) -> None:
         self.stats: dict[str, dict[str, float]] = {}
+        #: per equation, the last fix-up: raw_error, clipped, rescale (|k − 1|), budget
+        self.last: dict[str, dict[str, float]] = {}
 
     def record(
         self, equation: str, raw: float, k: float, target: float, report: SolveReport | None
@@ -184,15 +186,20 @@ class FixUpLog:
         budget = report.mass_budget
         used = dev / budget if budget > 0 else math.inf
         s["fixups"] += 1
+        raw_error = abs(raw - target) / target
+        clipped = max(clipped_total - raw, 0.0) / target
+        self.last[equation] = {
+            "raw_error": raw_error, "clipped": clipped, "rescale": dev, "budget": budget,
+        }  # fmt: skip
         s["max_rescale"] = max(s["max_rescale"], dev)
-        s["max_raw_error"] = max(s["max_raw_error"], abs(raw - target) / target)
-        s["max_clipped"] = max(s["max_clipped"], max(clipped_total - raw, 0.0) / target)
+        s["max_raw_error"] = max(s["max_raw_error"], raw_error)
+        s["max_clipped"] = max(s["max_clipped"], clipped)
         s["max_budget_used"] = max(s["max_budget_used"], used)
         if not dev <= budget:
             err = SolverError(
                 equation,
-                f"left its total off by {abs(raw - target) / target:.3g} (relative) and "
-                f"{max(clipped_total - raw, 0.0) / target:.3g} negative; the fix-up's rescale "
+                f"left its total off by {raw_error:.3g} (relative) and {clipped:.3g} negative; "
+                f"the fix-up's rescale "
                 f"|k - 1| = {dev:.3g} is more than its residual allows ({budget:.3g})",
                 "the solver did not solve its system: rerun with a tighter solver.tolerance "
                 'or solver.method = "lu"',

@@ -555,6 +555,15 @@ def run(
     return r.finish(t_start)
 
 
+def _remove_temporaries(out_dir: Path) -> None:
+    """Delete what a killed run left of its atomic writes (`pdebact.writers.atomic_path`:
+    ``.NAME.XXXXXXXX.tmp``, never renamed into place) in the folder and its sub-folders."""
+    for folder in (out_dir, *(p for p in out_dir.iterdir() if p.is_dir())):
+        for tmp in folder.glob(".*.*.tmp"):
+            with contextlib.suppress(OSError):
+                tmp.unlink()
+
+
 def _load_checkpoint(path: Path) -> dict[str, np.ndarray]:
     try:
         with np.load(path, allow_pickle=False) as data:
@@ -579,6 +588,7 @@ def resume(out: str | os.PathLike, progress: bool | None = None) -> RunResult:
     scene_file = out_dir / "scene.toml"
     if not out_dir.is_dir() or not scene_file.is_file():
         raise SceneError(str(out_dir), "is not a run folder (no scene.toml)")
+    _remove_temporaries(out_dir)
     arrays = _load_checkpoint(out_dir / CHECKPOINT)
     try:
         name = str(arrays["scene_name"])
