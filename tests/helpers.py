@@ -50,3 +50,15 @@ def small_scene(effects, n=32, L=2.0, t_end=2.0, dt=0.05, C0=1.0, **overrides):
         "output": {"every": t_end / 4},
     }
     return pdebact.scene_from_dict(data, overrides=overrides or None)
+
+
+def assert_raw_conservation(model) -> None:
+    """The raw solves' conservation errors of the last step against what their tolerance allows.
+
+    A solve of a conserving operator leaks at most √n‖r‖/Σb of its total, ‖r‖ within the
+    tolerance it stopped at: half the fix-up's budget (`pdebact.guard.SolveReport.mass_budget`).
+    The fix-up then restores the total; this checks the solve *before* it did.
+    """
+    assert model.fixup.last, "no fix-up was recorded"
+    for name, last in model.fixup.last.items():
+        assert last["raw_error"] <= 0.5 * last["budget"], (name, last)

@@ -10,6 +10,7 @@ import pytest
 
 import pdebact
 from pdebact.agent_observables import bin_front_heights
+from tests.helpers import assert_raw_conservation
 
 
 def agent_scene(
@@ -66,8 +67,10 @@ def test_no_nutrient_means_no_growth():
     assert m.c.sum() == 0.0
 
 
-def test_nutrient_yield_invariant():
-    """While no cell waits at l_max, grown area = Y × nutrient consumed, Y = d0 φ/(k_c Ā)."""
+@pytest.mark.parametrize("backend", ["spectral", "fipy"])
+def test_nutrient_yield_invariant(backend):
+    """While no cell waits at l_max, grown area = Y × nutrient consumed, Y = d0 φ/(k_c Ā); the
+    raw nutrient solve conserves within its tolerance's budget at every step."""
     rng = np.random.default_rng(0)
     cells = [
         [x, y, t, 1.0]
@@ -76,10 +79,14 @@ def test_nutrient_yield_invariant():
         )
     ]
     effects = {"growth": {}, "consumption": {}, "nutrient_diffusion": {"D": 50.0}}
-    m = pdebact.build(agent_scene(effects, cells=cells, C0=2.0, dt=0.005))
+    sc = agent_scene(effects, cells=cells, C0=2.0, dt=0.005)
+    m = pdebact.build(sc.replace(**{"solver.backend": backend}))
+    assert m.backend == backend
     total0 = m.c.sum() * m.grid.cell_volume
     l0 = m.cells.length.sum()
-    m.advance(1.5)
+    m.advance(1.5, on_step=lambda h: assert_raw_conservation(m))
+    stats = m.solver_stats()["c"]
+    assert stats["unconverged"] == 0 and stats["fixup"]["fixups"] == m.steps
     assert not m.cells.ready.any() and m.cells.n == 30
     grown = m.params.d0 * (m.cells.length.sum() - l0)
     consumed = total0 - m.c.sum() * m.grid.cell_volume

@@ -25,7 +25,7 @@ import pdebact
 from pdebact import cli, continuum
 from pdebact.errors import DivergenceError, SolverError
 from pdebact.spectral import SpectralEquation
-from tests.helpers import small_scene
+from tests.helpers import assert_raw_conservation, small_scene
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -140,26 +140,19 @@ def _lying_pcg(monkeypatch, loose: float) -> None:
     monkeypatch.setattr(SpectralEquation, "_pcg", pcg)
 
 
-def _raw_within_budget(model) -> None:
-    """The raw solve's conservation error against the budget its tolerance allows: a solve
-    leaks at most √n‖r‖/Σb of its total, half the fix-up's budget (`SolveReport.mass_budget`)."""
-    for name, last in model.fixup.last.items():
-        assert last["raw_error"] <= 0.5 * last["budget"], (name, last)
-
-
 def test_loosened_solve_fails_the_conservation_check_and_stops_the_run(monkeypatch):
     sc = small_scene(SNB, n=32, t_end=3.0, dt=0.1, C0=2.0, **{"solver.method": "cg"})
     m = pdebact.build(sc)
     for _ in range(3):  # honest: every raw error within budget
         m.step(0.1)
-        _raw_within_budget(m)
+        assert_raw_conservation(m)
     _lying_pcg(monkeypatch, 1e-3)
     with pytest.raises(SolverError, match="more than its residual allows") as info:
         m.step(0.1)  # the run stops at the first loosened solve
     assert "the c solve left its total off by" in str(info.value)
     assert m.fixup.stats["c"]["max_budget_used"] > 1.0
     with pytest.raises(AssertionError):  # and the conservation check fails on it
-        _raw_within_budget(m)
+        assert_raw_conservation(m)
 
 
 # ------------------------------------------------------------------ a NaN in a field
