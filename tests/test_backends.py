@@ -26,6 +26,19 @@ def _effects(nonlinear, noisy):
     return eff
 
 
+def bent_fields(model, C0: float) -> tuple[np.ndarray, np.ndarray]:
+    """A front bent along x and a nutrient modulated along both axes (periodic in x), so that
+    both parts of every operator act: ρ_B = ½[1 − tanh(20 (y − b(x)))], b(x) = b0 + 0.15
+    cos(2πx/Lx); c = C0 (1 − ρ_B)(1 + 0.3 sin(2πx/Lx) cos(πy/Ly))."""
+    g = model.grid
+    x = np.tile(g.x_centres(), g.ny)
+    y = np.repeat(g.y_centres(), g.nx)
+    b = 0.5 + 0.15 * np.cos(2 * np.pi * x / g.Lx)
+    rho_b = 0.5 * (1.0 - np.tanh(20.0 * (y - b)))
+    c = C0 * (1.0 - rho_b) * (1.0 + 0.3 * np.sin(2 * np.pi * x / g.Lx) * np.cos(np.pi * y / g.Ly))
+    return rho_b, c
+
+
 @pytest.mark.parametrize("boundary", ["neumann", "periodic-x"])
 @pytest.mark.parametrize("name", list(MODELS))
 def test_spectral_step_equals_fipy_step(name, boundary):
@@ -36,6 +49,12 @@ def test_spectral_step_equals_fipy_step(name, boundary):
     ref = pdebact.build(small_scene(eff, n=24, C0=2.0, **ref_kw))
     fast = pdebact.build(small_scene(eff, n=24, C0=2.0, **kw, **{"solver.backend": "spectral"}))
     assert ref.backend == "fipy" and fast.backend == "spectral"
+    rho_b, c = bent_fields(ref, 2.0)
+    assert np.ptp(rho_b.reshape(24, 24), axis=1).max() > 0.5  # varies along x
+    assert np.ptp(c.reshape(24, 24), axis=0).max() > 0.5  # and along y
+    for m in (ref, fast):
+        m.set_fields(rho_b, c)
+    start = rho_b.copy()
     m0 = (fast.rho_b + fast.c).sum()
     # with noise only one step is comparable: after it, differences at the solver tolerance
     # change which cells are exactly 0 or 1, hence which cells draw random numbers
@@ -47,6 +66,9 @@ def test_spectral_step_equals_fipy_step(name, boundary):
         np.testing.assert_allclose(fast.rho_b, ref.rho_b, rtol=1e-9, atol=1e-12)
         assert abs((fast.rho_b + fast.c).sum() - m0) <= 1e-13 * m0
         assert fast.rho_b.min() >= 0 and fast.c.min() >= 0
+    # the x part of the operator acted: the step changed the bent front's columns differently
+    change = (fast.rho_b - start).reshape(24, 24)
+    assert np.ptp(change, axis=1).max() > 1e-3
 
 
 def test_auto_backend_rule():

@@ -70,18 +70,36 @@ def test_no_effects_means_nothing_changes():
     np.testing.assert_array_equal(m.c, before[1])
 
 
-def test_diffusion_only_is_a_pure_heat_equation_step():
-    """One backward-Euler step of D∇²c on the Neumann grid equals the dense solve."""
-    sc = small_scene({"nutrient_diffusion": {"D": 0.3}}, n=6, L=1.2, **{"solver.method": "lu"})
+@pytest.mark.parametrize("backend", ["fipy", "spectral"])
+@pytest.mark.parametrize("boundary", ["neumann", "periodic-x"])
+def test_diffusion_only_is_a_pure_heat_equation_step(backend, boundary):
+    """One backward-Euler step of D∇²c equals the dense solve, for a field that varies in x and
+    y (both halves of the 5-point operator), with no-flux or periodic-x sides."""
+    sc = small_scene({"nutrient_diffusion": {"D": 0.3}}, n=6, L=1.2,
+                     **{"solver.method": "lu", "solver.backend": backend,
+                        "domain.boundary": boundary})  # fmt: skip
     m = pdebact.build(sc)
-    c0 = m.c
+    assert m.backend == backend
+    c0 = 0.5 + np.random.default_rng(3).random(36)  # no symmetry in x or y
+    m.set_fields(m.rho_b, c0)
     m.step(0.1)
     n, h = 6, 0.2
-    lap1 = np.diag(-2.0 * np.ones(n)) + np.diag(np.ones(n - 1), 1) + np.diag(np.ones(n - 1), -1)
-    lap1[0, 0] = lap1[-1, -1] = -1.0  # no flux
-    lap = (np.kron(np.eye(n), lap1) + np.kron(lap1, np.eye(n))) / h**2
+
+    def lap_1d(periodic):
+        lap = np.diag(-2.0 * np.ones(n)) + np.diag(np.ones(n - 1), 1) + np.diag(np.ones(n - 1), -1)
+        if periodic:
+            lap[0, -1] = lap[-1, 0] = 1.0
+        else:
+            lap[0, 0] = lap[-1, -1] = -1.0  # no flux
+        return lap
+
+    lx, ly = lap_1d(boundary == "periodic-x"), lap_1d(False)
+    lap = (np.kron(np.eye(n), lx) + np.kron(ly, np.eye(n))) / h**2  # x fastest (FiPy order)
     expected = np.linalg.solve(np.eye(n * n) - 0.1 * 0.3 * lap, c0)
     np.testing.assert_allclose(m.c, expected, rtol=1e-12, atol=1e-14)
+    # the x operator matters: without it the answer is far off
+    y_only = np.linalg.solve(np.eye(n * n) - 0.1 * 0.3 * np.kron(ly, np.eye(n)) / h**2, c0)
+    assert np.abs(m.c - y_only).max() > 1e-2
 
 
 def test_auto_linear_method():

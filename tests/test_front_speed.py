@@ -10,6 +10,7 @@ average is the tolerance against the speed of the discrete scheme (`theory.discr
 
 import math
 
+import numpy as np
 import pytest
 
 import pdebact
@@ -91,3 +92,44 @@ def test_nbnl_front_speed_is_linear_in_C0(C0, dt, t_end):
     lam = theory.decay_rate(1.0, D_B, C0, nonlinear=True)
     assert v_star == pytest.approx(2 * C0)
     assert v == pytest.approx(theory.bramson_mean_speed(v_star, lam, t1, t2), rel=0.03)
+
+
+def test_mean_field_nbnl_on_a_2d_plate_runs_on_fipy_at_the_pulled_speed():
+    """The one configuration where ``solver.backend = "auto"`` picks FiPy (LU): mean-field NBNL
+    with nx > 1. A front bent along x (so the x part of the operator works) flattens and moves
+    at v* = 2 C0 √(γ D_B) less Bramson's lag, as the strip does."""
+    from pdebact.observables import bacteria_fraction, front_position
+
+    C0, D_B, dx, dt, t_end, Ly = 2.0, 1.0, 0.25, 0.025, 12.0, 70.0
+    scene = strip_scene(D_B=D_B, C0=C0, dx=dx, dt=dt, t_end=t_end, Ly=Ly, nonlinear=True,
+                        nx=4, every=0.5)  # fmt: skip
+    m = pdebact.build(scene)
+    assert m.backend == "fipy" and m.linear_method == "lu"
+    g = m.grid
+    x = np.tile(g.x_centres(), g.ny)
+    y = np.repeat(g.y_centres(), g.nx)
+    lam = theory.decay_rate(1.0, D_B, C0, nonlinear=True)
+    b = 5.0 + 1.0 * np.cos(2 * np.pi * x / g.Lx)  # a bent front (no-flux walls: any shape)
+    rho_b = 0.5 * (1.0 - np.tanh(20.0 * (y - b)))
+    m.set_fields(rho_b, C0 * (1.0 - rho_b))
+
+    def heights():
+        u = bacteria_fraction(m.rho_b, m.c).reshape(g.ny, g.nx)
+        return (u > 0.5).sum(axis=0) * g.dy
+
+    spread0 = np.ptp(heights())
+    assert spread0 >= 1.5  # the x part of the operator has work to do
+    ts, xs = [0.0], [front_position(bacteria_fraction(m.rho_b, m.c), g.cell_volume, g.Lx)]
+    for k in range(1, int(t_end / 0.5) + 1):
+        m.advance(k * 0.5)
+        ts.append(m.t)
+        xs.append(front_position(bacteria_fraction(m.rho_b, m.c), g.cell_volume, g.Lx))
+    v = theory.fit_speed(np.array(ts), np.array(xs), t_end / 2, t_end)
+    v_star = theory.pulled_front_speed(1.0, D_B, C0, nonlinear=True)
+    assert v == pytest.approx(theory.bramson_mean_speed(v_star, lam, t_end / 2, t_end), rel=0.03)
+    assert np.ptp(heights()) <= g.dy  # flattened to within one cell
+    # and the bent front's late speed is the strip's (spectral, one column) to the window's
+    # relaxation term: the same pulled front
+    v_strip, *_ = _measure(strip_scene(D_B=D_B, C0=C0, dx=dx, dt=dt, t_end=t_end, Ly=Ly,
+                                       nonlinear=True))  # fmt: skip
+    assert abs(v - v_strip) <= _evs_term(lam, D_B * C0, t_end / 2, t_end)
