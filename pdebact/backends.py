@@ -9,26 +9,36 @@ suite is fixed at its first import (`pdebact.solver_suite`), after the scene is 
 from __future__ import annotations
 
 #: Resident bytes per grid cell of a continuum model (fields, equations, solver work arrays),
-#: measured as the growth of the peak resident set over `pdebact.build` and three steps of a
-#: noisy scene (``ru_maxrss``; the same within 2 % as ``tracemalloc``'s peak for the spectral
-#: layer); the command is in README "Performance". FiPy: 2079 (NB) and 2157 (NBNL) at 512²;
-#: spectral: 144 (linear bacteria diffusion: direct solves and the nutrient's PCG) and 201
-#: (nonlinear: PCG with face-coefficient arrays) at 256², 512² and 2048². Each value keeps a
-#: margin of about 10 % (FiPy: 15 %) for the output.
+#: measured as the growth of the peak resident set (``ru_maxrss``) over `pdebact.build` and three
+#: steps (the command is in README "Performance"); for the spectral layer the same within 2 % as
+#: ``tracemalloc``'s peak. FiPy with CG (noise): 2079 (sNB) and 2157 (sNBNL) at 512²; FiPy with
+#: LU (mean field; SuperLU's factors are not numpy arrays): 3239 and 3393 (NBNL) at 256² and
+#: 512², growing slowly with n (the fill of a nested-dissection-like ordering); spectral: 144
+#: (linear bacteria diffusion: direct solves and the nutrient's PCG) and 201 (nonlinear: PCG
+#: with face-coefficient arrays) at 256², 512² and 2048². Each charge keeps a margin of 10–20 %.
 BYTES_PER_CELL = {
-    ("fipy", False): 2500,
-    ("fipy", True): 2500,
+    ("fipy", "cg"): 2500,
+    ("fipy", "lu"): 4000,
     ("spectral", False): 160,
     ("spectral", True): 224,
 }
 
 
-def bytes_per_cell(backend: str, nonlinear: bool) -> int:
-    """Memory per grid cell of a continuum model on ``backend`` (resolved: "spectral", "fipy" or
-    "petsc", which holds FiPy's objects on each rank); ``nonlinear``: bacteria diffusion
-    :math:`D_B\\nabla\\cdot(c\\nabla\\rho_B)` (NBNL, sNBNL)."""
-    key = "spectral" if backend == "spectral" else "fipy"
-    return BYTES_PER_CELL[(key, bool(nonlinear))]
+def bytes_per_cell(backend: str, method: str, nonlinear: bool) -> int:
+    r"""Memory per grid cell of a continuum model.
+
+    Parameters
+    ----------
+    backend : {"spectral", "fipy", "petsc"}
+        Resolved (``"petsc"`` holds FiPy's objects on each rank).
+    method : {"cg", "lu"}
+        The resolved linear method (FiPy's LU keeps its factors).
+    nonlinear : bool
+        Bacteria diffusion :math:`D_B\nabla\cdot(c\nabla\rho_B)` (NBNL, sNBNL).
+    """
+    if backend == "spectral":
+        return BYTES_PER_CELL[("spectral", bool(nonlinear))]
+    return BYTES_PER_CELL[("fipy", method)]
 
 
 def choose_linear_method(method: str, tolerance: float, sigma: float | None, dt: float) -> str:

@@ -423,34 +423,32 @@ def scene_from_dict(
     )
 
 
-def continuum_backend(domain: Mapping, solver: Mapping, effects: Mapping, dt: float) -> str:
-    """The backend a continuum scene will run on (``solver.backend = "auto"`` resolved as
-    `pdebact.backends.choose_backend` does for the model) and whether its bacteria diffusion is
-    nonlinear."""
+def continuum_solver(
+    domain: Mapping, solver: Mapping, effects: Mapping, dt: float
+) -> tuple[str, str, bool]:
+    """The backend and linear method a continuum scene will run with (``"auto"`` resolved as
+    the model does, `pdebact.backends`), and whether its bacteria diffusion is nonlinear."""
     from .backends import choose_backend, choose_linear_method
 
     nonlinear = bool(effects.get("bacteria_diffusion", {}).get("nonlinear", False))
-    method = solver["method"]
-    if solver["backend"] == "auto" and method == "auto" and nonlinear and domain["nx"] > 1:
-        sigma = None
-        if "noise" in effects:
-            from .noise import noise_sigma
+    sigma = None
+    if "noise" in effects and solver["method"] == "auto":
+        from .noise import noise_sigma
 
-            noise = effects["noise"]
-            cell = (domain["Lx"] / domain["nx"]) * (domain["Ly"] / domain["ny"])
-            sigma = noise_sigma(noise["mu"], noise.get("scaling", "lattice"), cell)
-        method = choose_linear_method(method, solver["tolerance"], sigma, dt)
-    return choose_backend(solver["backend"], method, nonlinear, domain["nx"])
+        noise = effects["noise"]
+        cell = (domain["Lx"] / domain["nx"]) * (domain["Ly"] / domain["ny"])
+        sigma = noise_sigma(noise["mu"], noise.get("scaling", "lattice"), cell)
+    method = choose_linear_method(solver["method"], solver["tolerance"], sigma, dt)
+    return choose_backend(solver["backend"], method, nonlinear, domain["nx"]), method, nonlinear
 
 
 def memory_needed(domain: Mapping, solver: Mapping, effects: Mapping, dt: float) -> int:
     """Bytes a continuum scene needs on one process: cells × the measured bytes per cell of its
-    backend and model (`pdebact.backends.bytes_per_cell`)."""
+    backend, linear method and model (`pdebact.backends.bytes_per_cell`)."""
     from .backends import bytes_per_cell
 
-    backend = continuum_backend(domain, solver, effects, dt)
-    nonlinear = bool(effects.get("bacteria_diffusion", {}).get("nonlinear", False))
-    return domain["nx"] * domain["ny"] * bytes_per_cell(backend, nonlinear)
+    per_cell = bytes_per_cell(*continuum_solver(domain, solver, effects, dt))
+    return domain["nx"] * domain["ny"] * per_cell
 
 
 _BACKEND_NAMES = {"spectral": "the spectral solver", "fipy": "the FiPy solver", "petsc": "FiPy"}
@@ -474,7 +472,7 @@ def _check_continuum(
         have = _memory_available()
         if need > have:
             here = " on this machine (its share of the MPI ranks)" if share < 1 else ""
-            with_ = _BACKEND_NAMES[continuum_backend(domain, solver, effects, dt)]
+            with_ = _BACKEND_NAMES[continuum_solver(domain, solver, effects, dt)[0]]
             raise SceneError(
                 "domain",
                 f"a {domain['nx']}x{domain['ny']} grid needs about {need / 2**30:.1f} GiB{here} "

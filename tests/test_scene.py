@@ -185,7 +185,10 @@ def test_memory_4096_spectral_accepted_fipy_refused(eight_gib):
     assert sc.domain.nx == 4096  # accepted: 4096² × 160 B = 2.5 GiB
     load_scene("snb-front", overrides=BIG)  # "auto" runs sNB on the spectral layer too
     with pytest.raises(pdebact.SceneError, match=r"39\.1 GiB with the FiPy solver"):
-        load_scene("snb-front", overrides={**BIG, "solver.backend": "fipy"})
+        load_scene("snb-front", overrides={**BIG, "solver.backend": "fipy"})  # CG: 2500 B
+    with pytest.raises(pdebact.SceneError, match=r"62\.5 GiB with the FiPy solver"):
+        over = {**BIG, "solver.backend": "fipy", "solver.method": "lu"}  # LU keeps its factors
+        load_scene("snb-front", overrides=over)
 
 
 def test_memory_auto_mean_field_nbnl_is_charged_as_fipy(eight_gib):
@@ -225,6 +228,6 @@ def test_spectral_bytes_per_cell_cover_what_is_measured(nonlinear):
     finally:
         tracemalloc.stop()
     measured = peak / n**2
-    charged = bytes_per_cell("spectral", nonlinear)
+    charged = bytes_per_cell("spectral", "cg", nonlinear)
     assert measured <= charged  # measured 147 (sNB), 205 (sNBNL)
     assert charged <= 1.3 * measured  # and not a blanket over-estimate
