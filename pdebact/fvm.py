@@ -182,7 +182,9 @@ def restore_total(new: np.ndarray, target: float, weights: np.ndarray | None = N
 
     After an iterative solve of an operator that conserves its field, this removes the mass the
     solver's residual leaked (a relative change of the order of the tolerance) and the values it
-    left slightly negative, so the total is conserved to round-off and the field is ≥ 0.
+    left slightly negative, so the total is conserved to round-off and the field is ≥ 0. The
+    caller records k (`pdebact.guard.FixUpLog`), which stops the run when |k − 1| is more than
+    the solve's residual allows: the restore never hides a failed solve.
     """
     np.maximum(new, 0.0, out=new)
     total = new.sum() if weights is None else (new * (1.0 + weights)).sum()

@@ -7,7 +7,11 @@ Bramson's lag over the measuring window. Stochastic (sNB, sNBNL): the paper's pa
 error over seeds; noise slows the front most at small C0, where the number of bacteria in the
 leading edge is smallest.
 
-Run: ``python -m validation.front_speed --quick`` (≈ 5 min) or ``--full`` (paper-like sizes).
+Each stochastic row also has the speed of the mean-field front of the same plate
+(``v_mean_field``): on the quick plate (dx = 0.02, λ*dx ≈ 0.3–0.9) the lattice and the
+transient slow that front to 0.14–0.7 v*, so the noise is measured against it, not against v*.
+
+Run: ``python -m validation.front_speed --quick`` (≈ 6 min) or ``--full`` (paper-like sizes).
 """
 
 from __future__ import annotations
@@ -37,12 +41,24 @@ def mean_field(C0s, nonlinear: bool, quick: bool) -> list[dict]:
         rows.append({
             "model": "NBNL" if nonlinear else "NB", "C0": C0, "speed": v, "speed_se": 0.0, "n": 1,
             "v_star": v_star, "v_bramson": theory.bramson_mean_speed(v_star, lam, t_end / 2, t_end),
+            "v_mean_field": v,
         })  # fmt: skip
     return rows
 
 
+def plate_mean_field_speed(C0: float, nonlinear: bool, L: float, n: int, t_end: float) -> float:
+    """The mean-field front of the same plate (noise off): planar, so one column of it (same
+    dy, dt, initial condition) is the whole plate's front, solved directly (`pdebact.spectral`)."""
+    data = paper_scene(C0, nonlinear, L, n, t_end, seed=0).to_dict()
+    del data["effects"]["noise"]
+    data["domain"].update(Lx=L / n, nx=1)
+    o = pdebact.run(pdebact.scene_from_dict(data)).observables
+    return theory.fit_speed(o["t"], o["front_position"], t_end / 2, t_end)
+
+
 def stochastic(C0s, nonlinear: bool, quick: bool, seeds: int) -> list[dict]:
-    """sNB or sNBNL ensemble speeds with the paper's parameters on a reduced plate."""
+    """sNB or sNBNL ensemble speeds with the paper's parameters on a reduced plate, and the
+    mean-field speed of the same plate (``v_mean_field``)."""
     L, n = (2.0, 100) if quick else (10.0, 500)
     rows = []
     for C0 in C0s:
@@ -58,6 +74,7 @@ def stochastic(C0s, nonlinear: bool, quick: bool, seeds: int) -> list[dict]:
             "model": "sNBNL" if nonlinear else "sNB", "C0": C0, "speed": float(sp.mean()),
             "speed_se": float(sp.std(ddof=1) / np.sqrt(sp.size)) if sp.size > 1 else float("nan"),
             "n": int(sp.size), "v_star": v_star, "v_bramson": float("nan"),
+            "v_mean_field": plate_mean_field_speed(C0, nonlinear, L, n, t_end),
         })  # fmt: skip
     return rows
 
@@ -66,7 +83,7 @@ def run(quick: bool = True, out=None) -> list[dict]:
     out = out_dir(out)
     C0s = [0.5, 1.0, 2.0, 4.0] if quick else [0.25, 0.5, 1.0, 2.0, 4.0, 8.0]
     rows = mean_field(C0s, False, quick) + mean_field(C0s, True, quick)
-    seeds = 2 if quick else 8
+    seeds = 4 if quick else 8
     rows += stochastic(C0s, False, quick, seeds) + stochastic(C0s, True, quick, seeds)
     write_csv(out / "front_speed.csv", rows)
     _plot(out, rows)
