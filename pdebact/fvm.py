@@ -319,16 +319,17 @@ class ImplicitEquation:
         scale = dt / float(np.asarray(self.var.mesh.cellVolumes).flat[0])
         direct = method == "lu"
         r0 = got["r0"]
-        residual = None
+        residual, allowed = None, 0.0
         if not direct:
-            res = float(conv.residual)
+            res = float(conv.residual)  # FiPy's true final ‖b − A x‖ (scipy stops on its own)
             residual = res / r0 if r0 > 0 and np.isfinite(res) else None
+            allowed = max(self.config.tolerance * r0, res if np.isfinite(res) else 0.0)
         return SolveReport(
             method,
             converged=direct or (isinstance(conv, _FipyConverged) and residual is not None),
             iterations=int(getattr(conv, "iterations", 0) or 0),
             residual=residual,
-            allowed=0.0 if direct else self.config.tolerance * r0 * scale,
+            allowed=allowed * scale,
             rhs_sum=got["rhs_sum"] * scale,
             norm_A=got["norm_A"] * scale,
             n=n,

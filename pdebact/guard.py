@@ -67,7 +67,9 @@ class SolveReport:
         Final :math:`\|b - Ax\|_2 / \|b - Ax^{old}\|_2` (iterative solves; None for direct).
     allowed : float
         The residual norm :math:`\|r\|_2` the solve was allowed to stop at: tolerance ×
-        :math:`\|r_0\|_2` (or the round-off floor); 0 for a direct solve.
+        :math:`\|r_0\|_2` (or the round-off floor), or the final residual if that is larger
+        (a converged CG whose true residual drifted above its recurrence); 0 for a direct
+        solve.
     rhs_sum : float
         :math:`\sum b`.
     norm_A : float

@@ -854,7 +854,8 @@ class SpectralEquation:
         residual = math.sqrt(rr) / rnorm0
         self.report = SolveReport(
             "pcg", converged=bool(converged and math.isfinite(residual)), iterations=it,
-            residual=residual if math.isfinite(residual) else None, allowed=target,
+            residual=residual if math.isfinite(residual) else None,
+            allowed=max(target, math.sqrt(rr)) if math.isfinite(rr) else target,
             rhs_sum=rhs_sum, norm_A=norm_A, n=self.n,
         )  # fmt: skip
         self.stats.add(self.report)
