@@ -13,9 +13,10 @@ from __future__ import annotations
 #: steps (the command is in README "Performance"); for the spectral layer the same within 2 % as
 #: ``tracemalloc``'s peak. FiPy with CG (noise): 2079 (sNB) and 2157 (sNBNL) at 512²; FiPy with
 #: LU (mean field; SuperLU's factors are not numpy arrays): 3239, 3393 and 3406 (NBNL) at 256²,
-#: 512² and 1024², growing slowly with n (the fill of a nested-dissection-like ordering); spectral: 144
-#: (linear bacteria diffusion: direct solves and the nutrient's PCG) and 201 (nonlinear: PCG
-#: with face-coefficient arrays) at 256², 512² and 2048². Each charge keeps a margin of 10–20 %.
+#: 512² and 1024² (NB: 3408 at 512²), growing slowly with n (the fill of the LU factors);
+#: spectral: 144 (linear bacteria diffusion: direct solves and the nutrient's PCG) and 201
+#: (nonlinear: PCG with face-coefficient arrays) at 256², 512² and 2048². Each charge keeps a
+#: margin of 10–20 %.
 BYTES_PER_CELL = {
     ("fipy", "cg"): 2500,
     ("fipy", "lu"): 4000,
