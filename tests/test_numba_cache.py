@@ -11,10 +11,7 @@ from __future__ import annotations
 import os
 import subprocess
 import sys
-import textwrap
 from pathlib import Path
-
-import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -50,34 +47,33 @@ def _callee(pkg: Path, value: int) -> None:
     (pkg / "callee.py").write_text(src)
 
 
-def _call(pkg: Path) -> tuple[int, int]:
-    """g() in a fresh process, and how many of its signatures came from the cache."""
-    code = textwrap.dedent(f"""
-        from {pkg.name}.caller import g
-        v = g()
-        print(v, sum(g.stats.cache_hits.values()))
-    """)
-    env = {**os.environ, "PYTHONPATH": f"{pkg.parent}{os.pathsep}{ROOT}"}
+def _call(*pkgs: Path) -> list[tuple[int, int]]:
+    """g() of each package in one fresh process, and how many of its signatures came from the
+    cache."""
+    lines = [f"from {p.name}.caller import g as g{i}" for i, p in enumerate(pkgs)]
+    lines += [f"print(g{i}(), sum(g{i}.stats.cache_hits.values()))" for i in range(len(pkgs))]
+    env = {**os.environ, "PYTHONPATH": f"{pkgs[0].parent}{os.pathsep}{ROOT}"}
     env.pop("NUMBA_CACHE_DIR", None)
     env["NUMBA_DISABLE_JIT"] = "0"
     out = subprocess.run(
-        [sys.executable, "-c", code], env=env, capture_output=True, text=True, check=True
-    )
-    value, hits = out.stdout.split()
-    return int(value), int(hits)
+        [sys.executable, "-c", "\n".join(lines)], env=env, capture_output=True, text=True,
+        check=True,
+    )  # fmt: skip
+    return [tuple(int(v) for v in line.split()) for line in out.stdout.splitlines()]
 
 
-@pytest.mark.parametrize("register", [True, False], ids=["source-keyed", "numba-alone"])
-def test_editing_a_callee_invalidates_the_callers_cache(tmp_path, register):
-    pkg = _package(tmp_path, "kpkg_" + ("on" if register else "off"), register)
-    assert _call(pkg) == (1, 0)  # compiled and cached
-    assert _call(pkg) == (1, 1)  # from the cache
-    _callee(pkg, 2)
-    if register:
-        assert _call(pkg) == (2, 0)  # the edit made the cache stale: recompiled
-        assert _call(pkg) == (2, 1)  # and cached again
-    else:  # the control: numba alone serves the stale code (why the locator exists)
-        assert _call(pkg) == (1, 1)
+def test_editing_a_callee_invalidates_the_callers_cache(tmp_path):
+    """``on``: the folder is registered; ``off``: numba alone (the control)."""
+    on = _package(tmp_path, "kpkg_on", True)
+    off = _package(tmp_path, "kpkg_off", False)
+    assert _call(on, off) == [(1, 0), (1, 0)]  # compiled and cached
+    assert _call(on, off) == [(1, 1), (1, 1)]  # from the cache
+    _callee(on, 2)
+    _callee(off, 2)
+    # registered: the edit made the cache stale, recompiled; numba alone serves the stale code
+    # (why the locator exists)
+    assert _call(on, off) == [(2, 0), (1, 1)]
+    assert _call(on) == [(2, 1)]  # and cached again
 
 
 def test_package_caches_are_source_keyed(tmp_path):
