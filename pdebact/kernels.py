@@ -9,15 +9,19 @@ numbers; only the order of summation in reductions differs (each reduction is do
 `tests/test_kernels.py` compares every kernel with a plain-numpy reference.
 
 All kernels are compiled on first use (``cache=True``: the compiled code is kept in
-``pdebact/__pycache__`` between processes) and run in the calling thread.
+``pdebact/__pycache__`` between processes) and run in the calling thread. The caches of this
+package's kernels are keyed by the sources of all its kernel modules
+(`particles._cache.key_caches_by_sources`), so a kernel that calls one of another module
+(``keyed_noise`` calls `put_minority`) is recompiled when either changes.
 
 Sums
 ----
-Totals that enter mass conservation (`clip_sum`, `scale_gain`, `total`) are accumulated in
-blocks of 128 terms whose partial sums are added with Neumaier's compensated summation: the
-error is at most about 128 ε × Σ|terms| (numpy's pairwise sum: about ε log₂(n) × Σ|terms|).
-The CG's inner products (`dot`, ``*_dot``, the norms of `residual_norms`) are plain sequential
-sums: they only steer the iteration and its stopping test, as the numpy sums they replace did.
+Totals that enter mass conservation (`clip_sum`, `weighted_total`, `scale_gain`, `total`) are
+accumulated in blocks of 128 terms whose partial sums are added with Neumaier's compensated
+summation: the error is at most about 128 ε × Σ|terms| (numpy's pairwise sum: about
+ε log₂(n) × Σ|terms|). The CG's inner products (`dot`, ``*_dot``, the norms of
+`residual_norms`) are plain sequential sums: they only steer the iteration and its stopping
+test, as the numpy sums they replace did.
 
 Random numbers: `demographic` draws from the numpy Generator it is given (numba's support for
 ``numpy.random.Generator``: the same bit stream, so the Generator's state, checkpoints and seeds
@@ -28,10 +32,16 @@ numbers; its ``poisson`` does not (see `poisson_ptrs`), so the kernel has its ow
 from __future__ import annotations
 
 import math
+import os
 
 import numpy as np
 from numba import njit, types
 from numba.extending import overload
+
+from particles._cache import key_caches_by_sources
+
+# before any @njit(cache=True) of this package is decorated (kernels, keyed_noise)
+key_caches_by_sources(os.path.dirname(os.path.abspath(__file__)))
 
 __all__ = [
     "add_scaled",
@@ -53,6 +63,7 @@ __all__ = [
     "update_direction",
     "update_direction_split",
     "update_xr",
+    "weighted_total",
     "SMALL_MEAN",
 ]
 
@@ -132,6 +143,30 @@ def clip_sum(f, w, wscale):
                 part += v * (1.0 + wscale * w[k])
             else:
                 part += v
+        s, comp = _add(s, comp, part)
+        i = stop
+    return s + comp
+
+
+@njit(cache=True)
+def weighted_total(f, w, wscale):
+    """Σ f·(1 + wscale·w) (w: 1-D or empty: Σ f), f unchanged: `clip_sum` without the clip.
+
+    The reference is ``(f * (1 + wscale * w)).sum()``; blocked, compensated summation.
+    """
+    n = f.size
+    weighted = w.size > 0
+    s = 0.0
+    comp = 0.0
+    i = 0
+    while i < n:
+        stop = min(i + _BLOCK, n)
+        part = 0.0
+        for k in range(i, stop):
+            if weighted:
+                part += f[k] * (1.0 + wscale * w[k])
+            else:
+                part += f[k]
         s, comp = _add(s, comp, part)
         i = stop
     return s + comp

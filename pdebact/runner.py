@@ -36,7 +36,7 @@ from typing import Any
 import numpy as np
 
 from .builder import build
-from .errors import SceneError
+from .errors import SceneError, SolverError
 from .guard import Guard
 from .observables import ContinuumSampler, bacteria_fraction
 from .pictures import save_colony_png, save_fraction_png, save_observables_plot
@@ -398,7 +398,10 @@ class _Run:
             run_rows=np.int64(len(self.log.rows)),
             sampler=np.asarray(self.sampler.state(), dtype=float),
             scene_name=np.str_(self.scene.name),
+            guard=self.guard.state(),
         )
+        if self.csv is not None:
+            self.csv.sync()  # the rows the checkpoint counts are on disk before it is
         with atomic_path(self.out_dir / CHECKPOINT) as tmp:
             with open(tmp, "wb") as fh:
                 np.savez(fh, **arrays)
@@ -426,6 +429,12 @@ class _Run:
                     while self.i < n:
                         try:
                             model.step(h)
+                        except SolverError as exc:  # a failed solve (all ranks alike)
+                            if not partitioned:  # a NaN or negative value is named first
+                                self.guard.fields(model, self.scene.kind)
+                            err = exc.at(model.t)
+                            err.collective = partitioned
+                            raise err from None
                         except (ValueError, FloatingPointError, ZeroDivisionError):
                             if not partitioned:  # the guard is collective when partitioned
                                 self.guard(model, self.scene.kind)  # names what broke
@@ -458,8 +467,11 @@ class _Run:
                         raise self.interrupted()
         finally:
             bar.close()
-            if self.csv is not None:
-                self.csv.close()
+
+    def close(self) -> None:
+        """Close the CSV writer (idempotent)."""
+        if self.csv is not None:
+            self.csv.close()
 
     def finish(self, t_start: float) -> RunResult:
         observables = self.log.arrays()
@@ -537,12 +549,24 @@ def run(
 
     out_dir = _on_root(comm, prepare) if out is not None else None
     r = _Run(scene, out_dir, progress, comm)
-    if out_dir is not None and r.root:
-        r.csv = CsvWriter(out_dir / "observables.csv", r.sampler.columns)
-    r.open_vtk()
-    r.sample()
-    r.loop()
+    try:
+        if out_dir is not None and r.root:
+            r.csv = CsvWriter(out_dir / "observables.csv", r.sampler.columns)
+        r.open_vtk()
+        r.sample()
+        r.loop()
+    finally:
+        r.close()
     return r.finish(t_start)
+
+
+def _remove_temporaries(out_dir: Path) -> None:
+    """Delete what a killed run left of its atomic writes (`pdebact.writers.atomic_path`:
+    ``.NAME.XXXXXXXX.tmp``, never renamed into place) in the folder and its sub-folders."""
+    for folder in (out_dir, *(p for p in out_dir.iterdir() if p.is_dir())):
+        for tmp in folder.glob(".*.*.tmp"):
+            with contextlib.suppress(OSError):
+                tmp.unlink()
 
 
 def _load_checkpoint(path: Path) -> dict[str, np.ndarray]:
@@ -569,6 +593,7 @@ def resume(out: str | os.PathLike, progress: bool | None = None) -> RunResult:
     scene_file = out_dir / "scene.toml"
     if not out_dir.is_dir() or not scene_file.is_file():
         raise SceneError(str(out_dir), "is not a run folder (no scene.toml)")
+    _remove_temporaries(out_dir)
     arrays = _load_checkpoint(out_dir / CHECKPOINT)
     try:
         name = str(arrays["scene_name"])
@@ -586,6 +611,8 @@ def resume(out: str | os.PathLike, progress: bool | None = None) -> RunResult:
     except (KeyError, ValueError) as exc:
         raise SceneError(str(out_dir / CHECKPOINT), f"does not fit the scene: {exc}") from None
     r.sampler.set_state(arrays["sampler"])
+    if "guard" in arrays:  # checkpoints before the guard's state was kept: from here
+        r.guard.set_state(arrays["guard"])
     r.k, r.i, r.last_checkpoint_t = k, i, r.model.t
     r.last_snapshot_t = r.model.t
     # keep the observables written up to the checkpoint, drop any later rows
@@ -599,10 +626,13 @@ def resume(out: str | os.PathLike, progress: bool | None = None) -> RunResult:
     for j in range(rows):
         r.log.write({c: old[c][j] for c in r.sampler.columns})
     r.comm.Barrier()  # every rank has read the file before rank 0 rewrites it
-    if r.root:
-        lines = csv_path.read_text(encoding="utf-8").splitlines(keepends=True)
-        atomic_write_text(csv_path, "".join(lines[: rows + 1]))  # header + the rows kept
-        r.csv = CsvWriter(csv_path, r.sampler.columns, append=True)
-    r.open_vtk(resume=True)
-    r.loop()
+    try:
+        if r.root:
+            lines = csv_path.read_text(encoding="utf-8").splitlines(keepends=True)
+            atomic_write_text(csv_path, "".join(lines[: rows + 1]))  # header + the rows kept
+            r.csv = CsvWriter(csv_path, r.sampler.columns, append=True)
+        r.open_vtk(resume=True)
+        r.loop()
+    finally:
+        r.close()
     return r.finish(t_start)
