@@ -11,6 +11,7 @@ model of growing, dividing rod-shaped cells (package ``particles``).
 
 from .builder import build
 from .errors import DivergenceError, SceneError
+from .results import RunFolder, SweepFolder, open_run, open_sweep
 from .runner import RunInterrupted, RunResult, resume, run
 from .scene import Scene, builtin_scenes, load_scene, scene_from_dict
 from .sweep import SweepResult, sweep  # noqa: E402  (the function shadows the module name)
@@ -20,15 +21,19 @@ __version__ = "0.1.0"
 __all__ = [
     "DivergenceError",
     "RunInterrupted",
+    "RunFolder",
     "RunResult",
     "Scene",
     "SceneError",
     "build",
     "builtin_scenes",
     "load_scene",
+    "open_run",
+    "open_sweep",
     "resume",
     "run",
     "scene_from_dict",
     "sweep",
+    "SweepFolder",
     "SweepResult",
 ]

@@ -12,41 +12,13 @@ from __future__ import annotations
 
 import os
 import shutil
-import tomllib
 from pathlib import Path
-
-import numpy as np
 
 from .errors import SceneError
 from .pictures import save_colony_png, save_fraction_png
-from .scene import scene_from_dict
+from .results import read_cells_frame as _cells
+from .results import read_run_scene as _scene
 from .vtk import read_pvd
-
-
-def _scene(run_dir: Path):
-    path = run_dir / "scene.toml"
-    if not path.is_file():
-        raise SceneError(str(run_dir), "is not a run folder (no scene.toml)")
-    name = run_dir.name
-    meta = run_dir / "run.json"
-    if meta.is_file():
-        import json
-
-        name = json.loads(meta.read_text()).get("scene", name)
-    return scene_from_dict(tomllib.loads(path.read_text()), name=name, check_memory=False)
-
-
-def _cells(frame: Path) -> dict[str, np.ndarray]:
-    import pyvista as pv
-
-    poly = pv.read(frame)
-    if poly.n_points == 0:
-        return {k: np.zeros(0) for k in ("x", "y", "theta", "length", "growth_rate")}
-    centre = np.asarray(poly.point_data["is_centre"]) == 1
-    out = {"x": poly.points[centre, 0], "y": poly.points[centre, 1]}
-    for key in ("theta", "length", "growth_rate"):
-        out[key] = np.asarray(poly.point_data[key])[centre]
-    return out
 
 
 def render(

@@ -39,7 +39,7 @@ from .builder import build
 from .errors import SceneError
 from .guard import Guard
 from .observables import ContinuumSampler, bacteria_fraction
-from .pictures import save_colony_png, save_fraction_png, save_observables_plot
+from .pictures import save_colony_png, save_fraction_png, save_run_plot
 from .scene import Scene, load_scene, scene_from_dict
 from .stepping import steps_in
 from .writers import CsvWriter, MemoryLog, atomic_path, atomic_write_text, read_csv
@@ -197,15 +197,11 @@ def _final_outputs(out_dir: Path, scene: Scene, model, observables) -> None:
         atomic_write_text(out_dir / "final_cells.csv", "\n".join(lines) + "\n")
         if scene.output.png:
             snapshot_png(out_dir / "final.png", scene, model)
-            save_observables_plot(
-                out_dir / "observables.png", observables, title=scene.name,
-                columns=("n_cells", "covered_area", "front_position", "roughness",
-                         "nutrient_total"),
-            )  # fmt: skip
+            save_run_plot(out_dir / "observables.png", scene, observables)
         return
     if scene.output.png:
         snapshot_png(out_dir / "final.png", scene, model)
-        save_observables_plot(out_dir / "observables.png", observables, title=scene.name)
+        save_run_plot(out_dir / "observables.png", scene, observables)
 
 
 def vtk_fields(model, kind: str) -> dict[str, np.ndarray]:

@@ -12,7 +12,8 @@ that reads a run also read a member. The sweep folder holds::
       summary.csv      per point and output time: mean and standard error of each observable
       asymptotic.csv   per point: mean and standard error of the asymptotic speed and final
                        roughness
-      sweep.png        front position and roughness, mean ± SE against t, one curve per point
+      sweep.png        the plot of a run's observables.png, mean ± SE against t, one curve
+                       per point, with the theory's reference lines
 
 Seeds
 -----
@@ -789,7 +790,7 @@ def _aggregate(
     obs_cols: list[str] | None = None
     sum_rows: list[list] = []
     asym_rows: list[list] = []
-    curves: list[tuple[dict, dict[str, np.ndarray], int]] = []
+    curves: list[tuple[dict, dict[str, Any], int, Scene]] = []
     for _p, group in sorted(by_point.items()):
         values = group[0].values
         data = []
@@ -833,7 +834,7 @@ def _aggregate(
             for c in obs_cols:
                 row += [stats[c][0][i], stats[c][1][i]]
             sum_rows.append(row)
-        curves.append((values, {"t": t, **{c: stats[c] for c in obs_cols}}, n))
+        curves.append((values, {"t": t, **{c: stats[c] for c in obs_cols}}, n, group[0].scene))
 
     obs_cols = obs_cols or []
     sum_header = [*keys, "t", "n", *itertools.chain.from_iterable(
@@ -863,36 +864,21 @@ def _aggregate(
 
 
 def _plot(path: Path, curves, title: str) -> None:
-    """front_position and roughness, mean ± SE against t, one curve per point."""
-    from .pictures import _pyplot
-    from .writers import atomic_path
+    """The plot of ``observables.png`` (`pdebact.pictures.observables_figure`) with one curve,
+    mean ± SE against t, per point."""
+    from .pictures import save_observables_plot
 
-    plt = _pyplot()
-    cols = ("front_position", "roughness")
-    fig, axes = plt.subplots(len(cols), 1, figsize=(6.4, 2.6 * len(cols)), sharex=True)
-    for values, stats, n in curves:
-        label = ", ".join(f"{k}={_fmt_value(v)}" for k, v in values.items()) or "ensemble"
-        label += f" (n={n})"
-        for ax, c in zip(axes, cols, strict=True):
-            if c not in stats:
-                continue
-            mean, se = stats[c]
-            (line,) = ax.plot(stats["t"], mean, "-", lw=1.4, label=label)
-            if n > 1:
-                ax.fill_between(
-                    stats["t"], mean - se, mean + se, color=line.get_color(), alpha=0.25, lw=0
-                )
-    for ax, c in zip(axes, cols, strict=True):
-        ax.set_ylabel(c.replace("_", " "))
-        ax.grid(alpha=0.3)
-    axes[-1].set_xlabel("t")
-    axes[0].set_title(f"{title}: mean ± SE")
-    if len(curves) <= 12:
-        axes[0].legend(fontsize=7, loc="best")
-    fig.tight_layout()
-    with atomic_path(path) as tmp:
-        fig.savefig(tmp, dpi=110, format="png")
-    plt.close(fig)
+    save_observables_plot(path, [_point_curve(*c) for c in curves], title=title)
+
+
+def _point_curve(values: Mapping[str, Any], stats: Mapping[str, Any], n: int, scene: Scene):
+    """The `pdebact.pictures.Curve` of one sweep point: ensemble means with their SE."""
+    from .pictures import Curve
+
+    label = ", ".join(f"{k}={_fmt_value(v)}" for k, v in values.items()) or "ensemble"
+    cols = [c for c in stats if c != "t"]
+    errors = {c: stats[c][1] for c in cols} if n > 1 else None
+    return Curve(scene, stats["t"], {c: stats[c][0] for c in cols}, errors, f"{label} (n={n})")
 
 
 def aggregate(out: str | os.PathLike) -> SweepResult:
