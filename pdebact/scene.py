@@ -410,7 +410,7 @@ def scene_from_dict(
                 "solver.backend",
                 '"petsc" splits continuum scenes over MPI ranks; agent scenes run in one process',
             )
-        _check_agents(domain, initial, effects, float(dt))
+        _check_agents(domain, initial, effects, float(dt), raw.get("initial", {}))
 
     return Scene(
         name=name,
@@ -465,7 +465,11 @@ def _check_petsc(effects: dict) -> None:
         )
 
 
-def _check_agents(domain: dict, initial: dict, effects: dict, dt: float) -> None:
+def _check_agents(domain: dict, initial: dict, effects: dict, dt: float, given: Mapping) -> None:
+    """Check an agent scene; ``given`` is the ``[initial]`` table as written (before defaults),
+    so that cells given without an ``inoculum`` mean ``inoculum = "cells"``."""
+    if initial["cells"] is not None and "inoculum" not in given:
+        initial["inoculum"] = "cells"
     Lx, Ly, d0 = domain["Lx"], domain["Ly"], initial["d0"]
     mech = effects.get("mechanics", {})
     from particles.motion import REST_RESERVE
@@ -505,7 +509,10 @@ def _check_agents(domain: dict, initial: dict, effects: dict, dt: float) -> None
                 raise SceneError(f"initial.cells[{i}]", f"length {ln} is not in [0, l_max]")
     else:
         if initial["cells"] is not None:
-            raise SceneError("initial.cells", 'is given but inoculum is "line" (use "cells")')
+            raise SceneError(
+                "initial.cells",
+                'is given but initial.inoculum = "line" says otherwise (drop one of the two)',
+            )
         if initial["y0"] is None:
             initial["y0"] = 0.5 * Ly
         if not 0.0 <= initial["y0"] < Ly:
