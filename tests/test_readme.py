@@ -1,4 +1,9 @@
-"""The README's Quick start is two command lines, and CI runs exactly those lines."""
+"""The README's Quick start is two command lines that stand alone, and CI runs exactly those lines.
+
+Line 1 makes a virtual environment, activates it, installs the package and runs the main job;
+line 2 activates the same environment (so it works in a new shell), installs the test extras and
+runs the tests. `.ci/run` runs both verbatim, in that order, with the PETSc environment between.
+"""
 
 import re
 from pathlib import Path
@@ -13,17 +18,36 @@ def quick_start_lines():
     return [ln for ln in m.group(2).splitlines() if ln.strip() and not ln.strip().startswith("#")]
 
 
-def test_quick_start_has_two_lines_install_run_then_test():
+def _venv(line):
+    m = re.search(r"python3? -m venv (\S+)", line)
+    return m.group(1) if m else None
+
+
+def test_quick_start_has_two_lines_venv_install_run_then_test():
     lines = quick_start_lines()
     assert len(lines) == 2
-    assert "pip install" in lines[0] and "pdebact run" in lines[0]
-    assert ".[test]" in lines[1] and "pytest" in lines[1]
+    first, second = lines
+    venv = _venv(first)
+    assert venv, "line 1 must make the virtual environment"
+    steps = [s.strip() for s in first.split("&&")]
+    assert steps[0].startswith("python3 -m venv"), "only python3 exists on a fresh machine"
+    assert steps[1] == f". {venv}/bin/activate"
+    assert any("pip install ." in s for s in steps[2:]) and "pdebact run" in steps[-1]
+    # line 2 stands alone in a new shell: it activates the same environment first
+    assert second.split("&&")[0].strip() == f". {venv}/bin/activate"
+    assert ".[test]" in second and "pytest" in second
 
 
-def test_ci_runs_the_readme_lines_verbatim():
+def test_ci_runs_the_readme_lines_verbatim_in_order():
     ci = (ROOT / ".ci" / "run").read_text().splitlines()
-    for line in quick_start_lines():
+    first, second = quick_start_lines()
+    for line in (first, second):
         assert line in ci, f"CI does not run the README line: {line}"
+    i, j = ci.index(first), ci.index(second)
+    assert i < j
+    between = "\n".join(ci[i + 1 : j])
+    assert ".ci/petsc-env" in between and "PDEBACT_PETSC_PYTHON" in between
+    assert f"rm -rf {_venv(first)}" in ci[:i], "CI starts from a fresh environment"
 
 
 def test_readme_scene_names_exist():
