@@ -13,9 +13,14 @@ from .writers import atomic_path
 
 
 def _pyplot():
+    """pyplot, headless (Agg) unless the user has chosen a backend: pyplot already imported
+    (e.g. ``%matplotlib inline`` in a notebook) or ``MPLBACKEND`` set."""
+    import sys
+
     import matplotlib
 
-    matplotlib.use("Agg", force=False)
+    if "matplotlib.pyplot" not in sys.modules and not os.environ.get("MPLBACKEND"):
+        matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
     return plt
@@ -241,7 +246,11 @@ def observables_figure(curves: list[Curve], title: str = ""):
 
 def _speed_limits(ax, curves: list[Curve], v: float) -> None:
     """Keep the speed axis on the measured speeds and v* (Bramson's early-time dip is cut)."""
-    vals = [np.asarray(c.values["speed"], dtype=float) for c in curves if "speed" in c.values]
+    vals = [  # the early transient (the first tenth of the run) may dip far below
+        np.asarray(c.values["speed"], dtype=float)[np.asarray(c.t) >= 0.1 * np.max(c.t)]
+        for c in curves
+        if "speed" in c.values
+    ]
     vals = np.concatenate(vals) if vals else np.zeros(0)
     vals = vals[np.isfinite(vals)]
     lo = min(float(vals.min()) if vals.size else v, v)
