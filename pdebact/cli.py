@@ -22,6 +22,8 @@ def _parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
         prog="pdebact",
         description="Spreading of non-motile bacteria: continuum and agent-based colony models.",
+        epilog="Each command has its own help: pdebact COMMAND --help. Exit status: 0 success, "
+        "1 sweep members failed, 2 refused scene or arguments, 3 diverged, 130 interrupted.",
     )
     p.add_argument("--debug", action="store_true", help="show tracebacks")
     sub = p.add_subparsers(dest="command", required=True)
@@ -55,7 +57,12 @@ def _parser() -> argparse.ArgumentParser:
 
     d = sub.add_parser("render", help="draw every frame of a run again (PNG, GIF or MP4)")
     d.add_argument("out", help="the output folder of the run")
-    d.add_argument("--format", choices=("png", "gif", "mp4"), default="png")
+    d.add_argument(
+        "--format",
+        choices=("png", "gif", "mp4"),
+        default="png",
+        help="PNG frames only, or also a GIF (Pillow) or an MP4 (needs ffmpeg) of them",
+    )
     d.add_argument("--every", type=int, default=1, help="draw one frame in EVERY")
     d.add_argument("--to", help="folder for the frames (default OUT/render)")
     d.add_argument("--debug", action="store_true", help=argparse.SUPPRESS)
