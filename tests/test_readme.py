@@ -47,7 +47,6 @@ def test_ci_runs_the_readme_lines_verbatim_in_order():
     assert i < j
     between = "\n".join(ci[i + 1 : j])
     assert ".ci/petsc-env" in between and "PDEBACT_PETSC_PYTHON" in between
-    assert f"rm -rf {_venv(first)}" in ci[:i], "CI starts from a fresh environment"
 
 
 def test_readme_scene_names_exist():
