@@ -137,7 +137,13 @@ class Frames(Sequence):
         else:
             self._vtk = None
             ck = run.path / "checkpoint.npz"
-            self.times = np.array([float(run.checkpoint()["t"])] if ck.is_file() else [])
+            self.times = np.zeros(0)
+            if ck.is_file():  # only its time now; the fields when the frame is asked for
+                try:
+                    with np.load(ck, allow_pickle=False) as z:
+                        self.times = np.array([float(z["t"])])
+                except Exception:  # a damaged file: run.checkpoint() says so in one line
+                    self.times = np.array([float(run.checkpoint()["t"])])
 
     @property
     def source(self) -> str:

@@ -87,6 +87,16 @@ def test_without_vtk_the_last_state_comes_from_the_checkpoint(front_runs):
     np.testing.assert_array_equal(frame.fields["rho"].ravel(), result.model.rho_b + result.model.c)
 
 
+def test_a_damaged_checkpoint_is_one_clear_error(front_runs, tmp_path):
+    import shutil
+
+    root, _, _ = front_runs
+    copy = shutil.copytree(root / "plain", tmp_path / "run")
+    (copy / "checkpoint.npz").write_bytes(b"not a zip file")
+    with pytest.raises(SceneError, match="checkpoint is damaged"):
+        pdebact.open_run(copy)
+
+
 def test_open_run_refuses_a_folder_that_is_not_a_run(tmp_path):
     with pytest.raises(SceneError, match="is not a run folder"):
         pdebact.open_run(tmp_path)
