@@ -31,7 +31,7 @@ from .grid import (
     interpolate_reference,
 )
 from .growth import divide, grow, grow_lengths, grow_lengths_reference, growth_rate, monod
-from .motion import RelaxInfo, RestState, choose_dt, relax, relax_reference, velocities
+from .motion import RelaxInfo, relax, relax_reference, rkc_coefficients, rkc_stages, velocities
 from .neighbours import brute_force_pairs, cell_list_pairs
 from .params import CellParams
 from .state import Box, CellState
@@ -41,12 +41,10 @@ __all__ = [
     "CellParams",
     "CellState",
     "RelaxInfo",
-    "RestState",
     "advance",
     "bilinear_weights",
     "brute_force_pairs",
     "cell_list_pairs",
-    "choose_dt",
     "contact_forces",
     "contact_forces_reference",
     "contact_stiffness",
@@ -64,6 +62,8 @@ __all__ = [
     "monod",
     "relax",
     "relax_reference",
+    "rkc_coefficients",
+    "rkc_stages",
     "segment_closest",
     "segment_closest_many",
     "segment_closest_reference",

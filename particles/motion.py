@@ -1,4 +1,4 @@
-r"""Overdamped mechanics with an adaptive explicit Euler step.
+r"""Overdamped mechanics: an error-controlled, stabilised explicit step (RKC2).
 
 Equations of motion (paper Eqs. 2.2–2.3), for each cell with total contact force F and torque τ
 (:mod:`particles.forces`):
@@ -10,115 +10,79 @@ for very short rods we use the guarded length ``l_eff = max(l, d0)`` in both equ
 shorter than its diameter is dragged like a rod of length d0). With the paper's parameters every
 cell has ``l >= l_d = d0``, so the guard never changes the paper's dynamics.
 
-Adaptive step
--------------
-Forces are evaluated at the current positions and every cell moves by one explicit Euler step
-(``r += dt v``, ``θ += dt ω``, positions wrapped into the box). The step is
+Why a Runge–Kutta–Chebyshev step
+--------------------------------
+The dynamics is a gradient flow in the mobility metric, ``dq/dt = -M ∇U(q)`` with the Hertz
+energy ``U = Σ (2/5) E d0^{1/2} h^{5/2}``. Linearised, ``dq/dt = -M K q`` with
+``K = Σ_c k_c g_c g_cᵀ`` (``k_c = dF/dh``, ``g_c = ∂h_c/∂q``), and MK is similar to the symmetric
+positive semi-definite ``M^{1/2} K M^{1/2}``: its spectrum is real and non-negative. Its spectral
+radius is at most ``ρ = max_i Λ_i`` with ``Λ_i = Σ_{c∋i} k_c (μ_i + μ_j)`` (Cauchy–Schwarz on
+each contact term, ``μ`` the normal mobility of the contact point, translation plus rotation;
+:mod:`particles.forces`). In a grown colony ``ρ`` is set by the most compressed interior contacts
+and is far above the rates at which the colony actually moves: explicit Euler must take
+``dt <= 1/ρ`` whatever the accuracy needs (it spent 98% of its sub-steps on that bound).
 
-    dt = min(t_remaining,
-             max_move d0 / max_i |v_i|,                       (centre displacement)
-             max_move d0 / max_i |ω_i| (l_i/2 + r0),           (cap-tip displacement by rotation)
-             safety / max_i Λ_i)                               (stiffness)
+For a real spectrum the stabilised explicit Runge–Kutta–Chebyshev method of second order (RKC2,
+Sommeijer, Shampine & Verwer 1998, damping ε = 2/13) with s stages is stable on
+``[-β(s), 0]``, ``β(s) ≈ 0.653 (s² - 1)``: one step of length ``dt`` needs only
+``s = 1 + ⌊(1 + 1.54 dt ρ')^{1/2}⌋`` force evaluations (``ρ' = RHO_MARGIN ρ``), against
+``dt ρ`` Euler sub-steps. It uses nothing but the force kernel (the list of contacts, the
+closest points, the torque switches all stay as they are), it is second order, and it carries an
+embedded error estimate for free. A linearly implicit (backward) Euler step solved by CG over
+the contact list would need the Jacobian of the contact geometry, would be first order, and its
+CG iterations grow like ``(dt ρ)^{1/2}`` too (the condition number of ``1 + dt MK``), so it
+would not beat RKC2 in force-like passes over the pairs. The step is therefore RKC2 with:
 
-The first two bounds say that no cell centre and no cap tip moves more than ``max_move d0`` in a
-step. They control the accuracy: for a relaxing Hertz pair, ``dh/dt = -a h^{3/2}``, expanding one
-Euler step in ``u = h^{-1/2}`` gives a relative excess of ``(3/2) max_move d0 / h`` per unit of
-``u``, i.e. a relative error of h of about ``max_move d0 / h`` once h has decayed well below h0.
+* **stages** (displacements ``D_j = Y_j - Y_0`` from the start of the step, so that periodic
+  wrapping never enters the recurrence): ``D_0 = 0``, ``D_1 = μ̃_1 dt F_0``,
+  ``D_j = μ_j D_{j-1} + ν_j D_{j-2} + μ̃_j dt (F(Y_{j-1}) - a_{j-1} F_0)`` (``F`` the velocities,
+  coefficients from the Chebyshev polynomials, :func:`rkc_coefficients`);
+* **error estimate** ``e = (4/5)(Y_0 - Y_s) + (2/5) dt (F_0 + F(Y_s))`` (third order local
+  error of the second order solution), per cell the position error ``|e_r| + (l/2 + r0)|e_θ|``
+  (µm; centre plus cap tip by rotation), and the step is accepted when
+  ``max_i |e_i| <= tolerance d0``. ``F(Y_s)`` is the next step's ``F_0`` (first same as last),
+  so an accepted step costs s evaluations;
+* **step control** ``dt_new = dt min(10, max(0.1, 0.8 err^{-1/3}))`` (no growth after a
+  rejection), capped so that no centre and no uncapped cap tip moves more than ``max_move d0``
+  at the rate ``F_0`` in a step, and by ``S_MAX`` stages.
 
-The third bound is a stability (stiffness) bound. Linearising the contact forces, the
-displacements obey ``dq/dt = -M K q`` with M the (diagonal) mobility and ``K = Σ_c k_c g_c g_cᵀ``
-(``k_c = dF/dh``, ``g_c = ∂h_c/∂q``). The eigenvalues of MK are those of
-``Σ_c k_c v_c v_cᵀ``, ``v_c = M^{1/2} g_c``, and Cauchy–Schwarz on each contact term gives
-``xᵀ(Σ_c k_c v_c v_cᵀ)x <= Σ_i |x_i|² Σ_{c∋i} k_c |v_c|²``, so the spectral radius is at most
-``max_i Λ_i`` with ``Λ_i = Σ_{c∋i} k_c (μ_i + μ_j)`` and ``μ = |v_c,i|²`` the normal mobility of
-the contact point (translation plus rotation). Explicit Euler is stable for ``Λ dt < 2`` and
-non-oscillatory for ``Λ dt < 1``; ``safety = 1`` (default) keeps a jammed colony (large
-stiffness, small velocities) from the Euler instability that the displacement bounds cannot see.
-(The geometric stiffness ``~F/r`` from the rotation of the contact normal is smaller by ``~h/d0``
-and is left out; ``Λ`` itself is a Gershgorin-type over-estimate.) For Hertz contacts
-``k ∝ h^{1/2}`` so this bound is mild for small overlaps; the stiff-contact estimate
-``0.01 ζ/E ≈ 7e-6 h`` of fixed-step codes is far more conservative. Measured on a dense colony
-(3908 cells at C0 = 100, largest overlap 0.21 µm, 0.1 h): safety 0.5 and 1.0 end within
-8e-3 µm of each other (below ``max_move d0``) and 1.0 takes half the sub-steps (1919 vs 3806).
+With the default ``tolerance`` the relative error of a relaxing Hertz pair stays within 2%
+(tested), and the number of force evaluations in a grown colony is set by accuracy, not by the
+stiffness (README, Performance).
 
 Torque chatter
 --------------
 The force acts at the closest points of the two axes, and for two nearly parallel rods the
 closest point jumps from one end of the overlap to the other as their relative angle passes
 zero: the torque is discontinuous there (e.g. a short daughter cell pressed between two
-neighbours, ω flipping between about ±750 rad/h every sub-step). Explicit Euler then chatters
-across the switching orientation, and the tip-rotation bound makes every cell of the colony take
-sub-steps of ``max_move d0 / (|ω| (l/2 + r0))`` (≈ 1e-5 h) for it. Each cell therefore brackets
-its switching points: when its ω changes sign from one sub-step to the next, its rotation per
-sub-step is capped at half of its last rotation (and the cap halves again at every further
-flip); without a flip the cap grows by ``CAP_GROWTH`` = 1.2 per sub-step and is dropped once it
-exceeds the rotation bound. A capped cell does not set the step. The cell thus converges onto
-the switching orientation (the Filippov sliding solution of the discontinuous dynamics) instead of
-oscillating around it with amplitude ``max_move d0``; its orientation stays within the bracket of
-its last two sub-steps. On the dense colony above this halves the sub-steps (772 → 382 per
-0.01 h; the rest are set by the stiffness bound).
-
-Resting cells
--------------
-Deep inside a starved colony most cells neither grow nor move, yet integrating them costs as much
-as integrating the growing front. With a :class:`RestState` (``relax(..., rest=, grown=)``) a
-*quiet* cell is held in place (like ``held``) for a whole call, and pairs of two held cells are
-not evaluated. Each cell carries a **budget**: the motion (µm) it may still leave out over the
-run, ``params.rest_lag d0`` at the start and never refilled, and its **speed** measured over the
-last call in which it was integrated (net centre displacement plus cap-tip displacement by
-rotation, over the span: a cell chattering about a torque switch has a large ω but no net
-motion). In a call of span T:
-
-1. a cell is *quiet* when its lag ``L = speed T + grown/2`` (``grown``: its length change since
-   the last call, ``inf`` when just born) satisfies ``L <= rest_speed T`` and its budget covers
-   ``L`` plus a reserve of ``REST_RESERVE rest_speed T`` for what its neighbours may push it by;
-2. a quiet cell *rests* when every neighbour (axis distance below ``d0 + skin``) is quiet too:
-   anything near it that changed (grew, was born, moved faster than ``rest_speed``) keeps it
-   integrated;
-3. after the call every resting cell is charged ``L`` plus the displacement of each of its
-   integrated neighbours over the call (an upper estimate of how far they would have carried
-   it). If a charge exceeds the budget the call is redone from its start with those cells
-   integrated (``info.redos``; after :data:`MAX_REDOS` with every cell), so an accepted call
-   never overdraws a budget. An integrated cell that was not a neighbour of a resting cell at
-   the start but touches it at the end (it moved further than the skin) is charged to it too.
-   Integrated cells always feel resting cells: only pairs of two held cells are left out.
-
-So the motion a cell leaves out over the whole run is at most ``rest_lag d0`` (default
-``0.01 d0``, the ``max_move`` of one sub-step) to first order in T. The colony is not the fully
-integrated one to that accuracy everywhere: what resting leaves out perturbs the integrated
-cells, and a jammed colony amplifies perturbations like any other (1e-6 µm on one cell of a
-starved 200-rod strip grows to 1e-2 µm in 4 h; halving ``max_move`` and ``safety`` changes it by
-3e-2 µm, and by 0.4 µm once cells divide). ``tests/test_agents.py`` checks that resting changes
-such a colony by less than ``rest_lag d0`` and less than a tenth of what halving the step does.
-
-Measured on a starved C0 = 10 colony (2874 cells at 300 h, 12 sub-steps per 0.01 h;
-``python -m validation.resting RUN``): its interior moves at 1e-5–1e-3 µm/h; with ``rest_speed``
-3.3e-5 µm/h (``"auto"`` for a 300 h run) 12% of the cells rest and a call takes 4% less time,
-with 1e-4 28% rest and 16% less, with 1e-3 58% and 39% less; with no cell resting the
-bookkeeping costs 4%. A budget lasts ``rest_lag d0 / speed``: at 1e-3 µm/h the resting cells
-fall from 1587 to 929 over 20 h as budgets run out.
-
-In the agents-paper colony at 90 h (32 003 cells) the starved interior is *not* at rest: the
-growing rim compacts it inwards at 0.02–0.09 µm/h (coherently, over 0.1 h as over 0.01 h), and
-only 1% of the cells move slower than 0.01 µm/h; at most 100 cells rest (rest_speed 1e-2), so
-resting saves nothing there. Its cost is the stiffness bound (264 of 277 sub-steps per 0.01 h,
-set by interior contacts of up to 0.45 µm overlap).
+neighbours). An error-controlled step would shrink until the chatter across the switching
+orientation is below the tolerance. Each cell therefore brackets its switching points: when its
+ω at the start of a step has the opposite sign of its ω at the start of the previous step, its
+rotation in the step is capped at half of its last rotation (and the cap halves again at every
+further flip); without a flip the cap grows by ``CAP_GROWTH`` = 1.2 per step and is dropped once
+the cap tip it allows exceeds ``max_move d0``. The cap holds at every stage (a capped cell's
+stage orientations stay within ``θ_0 ± cap``), and a capped cell's rotation does not enter the
+error estimate or the step bound. The cell thus converges onto the switching orientation (the
+Filippov sliding solution of the discontinuous dynamics) instead of oscillating around it.
 
 Neighbour list
 --------------
 Inside :func:`relax` a Verlet list of pairs whose axis distance is below ``d0 + skin`` is built
 from a periodic cell list (cutoff ``max(l) + d0 + skin``). Any point of an axis moves by at most
 ``|Δr| + (l/2)|Δθ|`` since the last build, so an axis distance changes by at most the sum of two
-such bounds; the list is rebuilt when the two largest bounds add up to more than ``skin``. Lengths
-do not change inside :func:`relax`. At every rebuild the working copies of the cells are
-counting-sorted by bin, so that neighbours are close in memory whatever the storage order of the
-state (daughters are appended at the end); the result is written back in the caller's order. The
-whole sub-step loop runs inside one numba function and allocates nothing per sub-step.
+such bounds. Every stage checks that the two largest bounds add up to at most ``skin``; a step
+with a stage that does not is abandoned, the list rebuilt at the start of the step and the step
+retried (with half the step if it fails straight after a rebuild). After an accepted step the
+list is rebuilt when the bounds reach ``skin/2``. Lengths do not change inside :func:`relax`. At
+every rebuild the working copies of the cells are counting-sorted by bin, so that neighbours are
+close in memory whatever the storage order of the state; the result is written back in the
+caller's order. The whole step loop runs inside one numba function and allocates nothing per
+step.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 
 import numba
 import numpy as np
@@ -128,19 +92,39 @@ from .forces import (
     contact_forces_reference,
     contact_stiffness_reference,
 )
-from .geometry import closest_offset, min_image_wrapped, segment_closest_reference
+from .geometry import min_image_wrapped
 from .neighbours import _bin_sort, _sorted_pairs, brute_force_pairs
 from .params import CellParams
 from .state import Box, CellState
 
 __all__ = [
     "RelaxInfo",
-    "RestState",
-    "choose_dt",
     "relax",
     "relax_reference",
+    "rkc_coefficients",
+    "rkc_stages",
     "velocities",
 ]
+
+#: growth factor per step of the rotation bound of a cell in chatter (halved at each flip)
+CAP_GROWTH = 1.2
+
+#: smallest cap of a cell in chatter, as a fraction of the tolerance of its cap tip
+CAP_FLOOR = 1e-3
+
+#: damping of the RKC2 stability polynomial (Sommeijer, Shampine & Verwer 1998)
+RKC_DAMPING = 2.0 / 13.0
+
+#: the stage count is chosen for ``RHO_MARGIN`` × the bound ρ at the start of the step: the
+#: Hertz stiffness ``k ∝ h^{1/2}`` grows within the step, and ρ leaves out the (smaller by
+#: ~h/d0) geometric stiffness of the rotating contact normal
+RHO_MARGIN = 1.25
+
+#: largest number of stages of one step (round-off in the Chebyshev recurrence stays small)
+S_MAX = 200
+
+#: bounds of the step-size factor of the controller
+FAC_MIN, FAC_MAX, FAC_SAFE = 0.1, 10.0, 0.8
 
 
 @dataclass(frozen=True)
@@ -152,69 +136,40 @@ class RelaxInfo:
     t : float
         Time integrated (h); equals ``t_span`` unless ``max_steps`` stopped the run.
     n_steps : int
-        Number of sub-steps (force evaluations).
+        Steps attempted (accepted and rejected).
+    n_evals : int
+        Force evaluations (all stages of all steps, the work measure).
+    n_rejected : int
+        Steps rejected by the error control.
     n_rebuilds : int
-        Number of neighbour-list builds (including the first).
+        Neighbour-list builds (including the first).
     max_overlap : float
-        Largest overlap h (µm) seen at any sub-step.
+        Largest overlap h (µm) at any accepted step end.
     final_overlap : float
-        Largest overlap h (µm) at the last force evaluation.
+        Largest overlap h (µm) at the end.
     dt_min, dt_max : float
-        Smallest and largest sub-step (h).
+        Smallest and largest accepted step (h).
+    max_stages : int
+        Most stages in one step.
     limits : tuple of int
-        How many sub-steps were set by each bound: (end of the span, centre displacement,
-        tip rotation, stiffness).
-    resting : int
-        Cells held at rest in the accepted call (with ``rest``).
-    redos : int
-        Calls redone because a resting cell went over its budget; ``redo_steps`` sub-steps were
-        spent in them, on top of ``n_steps``.
+        What set each accepted step: (end of the span, ``max_move``, error control, ``S_MAX``).
+    dt_next : float
+        The step the controller proposes after the last one (h): pass it as ``dt0`` to the next
+        call.
     """
 
     t: float
     n_steps: int
+    n_evals: int
+    n_rejected: int
     n_rebuilds: int
     max_overlap: float
     final_overlap: float
     dt_min: float
     dt_max: float
+    max_stages: int = 0
     limits: tuple[int, int, int, int] = (0, 0, 0, 0)
-    resting: int = 0
-    redos: int = 0
-    redo_steps: int = 0
-
-
-@dataclass
-class RestState:
-    """What resting cells carry from one :func:`relax` call to the next (module docstring).
-
-    Attributes
-    ----------
-    budget : ndarray of float64, shape (n,)
-        Motion (µm) each cell may still leave out by resting; starts at ``rest_lag d0``.
-    speed : ndarray of float64, shape (n,)
-        Each cell's speed (µm/h): centre displacement plus cap-tip displacement by rotation over
-        the last call in which it was integrated, divided by that call's span; ``inf`` before
-        it was first measured.
-    """
-
-    budget: np.ndarray
-    speed: np.ndarray
-
-    @classmethod
-    def fresh(cls, n: int, params: CellParams) -> RestState:
-        """Full budgets ``params.rest_lag d0`` and unmeasured speeds for ``n`` cells."""
-        return cls(np.full(int(n), params.rest_lag * params.d0), np.full(int(n), np.inf))
-
-    def divided(self, mothers: np.ndarray) -> None:
-        """Follow :func:`particles.divide`: the slots ``mothers`` (ascending) now hold first
-        daughters and their second daughters were appended in that order. A daughter inherits
-        its mother's budget (its position carries the mother's error); its speed is unmeasured.
-        """
-        mothers = np.asarray(mothers, np.int64)
-        self.budget = np.concatenate([self.budget, self.budget[mothers]])
-        self.speed[mothers] = np.inf
-        self.speed = np.concatenate([self.speed, np.full(mothers.size, np.inf)])
+    dt_next: float = 0.0
 
 
 def velocities(
@@ -229,46 +184,65 @@ def velocities(
     return np.asarray(fx) / zl, np.asarray(fy) / zl, 12.0 * np.asarray(tau) / (zl * le * le)
 
 
-def choose_dt(vx, vy, omega, length, lam, params: CellParams, t_remaining: float) -> float:
-    """Adaptive sub-step (h): the minimum of ``t_remaining`` and the three bounds above.
-
-    Parameters
-    ----------
-    vx, vy, omega : ndarray
-        Velocities (µm/h) and angular velocities (rad/h).
-    length : ndarray
-        Cylinder lengths (µm).
-    lam : ndarray
-        Stiffness bounds Λ (1/h) per cell (:func:`particles.forces.contact_stiffness`).
-    params : CellParams
-    t_remaining : float
-        Time left in the span (h).
-    """
-    dt = float(t_remaining)
-    step = params.max_move * params.d0
-    v = np.sqrt(np.asarray(vx) ** 2 + np.asarray(vy) ** 2)
-    if v.size:
-        vmax = float(v.max())
-        wmax = float((np.abs(omega) * (0.5 * np.asarray(length) + params.r0)).max())
-        lmax = float(np.max(lam))
-        if vmax > 0 and step / vmax < dt:
-            dt = step / vmax
-        if wmax > 0 and step / wmax < dt:
-            dt = step / wmax
-        if lmax > 0 and params.safety / lmax < dt:
-            dt = params.safety / lmax
-    return dt
+@numba.njit(cache=True)
+def _stages(dt, rho):
+    """Stages of an RKC2 step of length ``dt`` for the spectral bound ``rho`` (before S_MAX)."""
+    z = dt * RHO_MARGIN * rho
+    return max(2, 1 + int(np.sqrt(1.0 + 1.54 * z)))
 
 
-#: growth factor per sub-step of the rotation bound of a cell in chatter (halved at each flip)
-CAP_GROWTH = 1.2
+def rkc_stages(dt: float, rho: float) -> int:
+    """Stages ``s = max(2, 1 + ⌊(1 + 1.54 dt RHO_MARGIN ρ)^{1/2}⌋)`` of a step (before S_MAX)."""
+    return int(_stages(float(dt), float(rho)))
 
-#: redos of a call that wake only the cells over budget; the next one integrates every cell
-MAX_REDOS = 3
 
-#: a quiet cell rests only while its budget also covers this many calls' worth of quiet motion
-#: (``rest_speed t_span``) of its neighbours, which it is charged at the end of the call
-REST_RESERVE = 4.0
+@numba.njit(cache=True)
+def _coefficients(s, coef):
+    """RKC2 coefficients into ``coef`` (shape (4, >= s+1)): rows μ, ν, μ̃, a_{j-1} for j = 2..s;
+    ``coef[2, 1] = μ̃_1``. Chebyshev recurrences of rkc.f (Sommeijer et al. 1998)."""
+    w0 = 1.0 + RKC_DAMPING / (s * s)
+    temp1 = w0 * w0 - 1.0
+    temp2 = np.sqrt(temp1)
+    arg = s * np.log(w0 + temp2)
+    w1 = np.sinh(arg) * temp1 / (np.cosh(arg) * s * temp2 - w0 * np.sinh(arg))
+    bjm1 = 1.0 / (2.0 * w0) ** 2
+    bjm2 = bjm1
+    coef[2, 1] = w1 * bjm1
+    zjm1 = w0
+    zjm2 = 1.0
+    dzjm1 = 1.0
+    dzjm2 = 0.0
+    d2zjm1 = 0.0
+    d2zjm2 = 0.0
+    for j in range(2, s + 1):
+        zj = 2.0 * w0 * zjm1 - zjm2
+        dzj = 2.0 * w0 * dzjm1 - dzjm2 + 2.0 * zjm1
+        d2zj = 2.0 * w0 * d2zjm1 - d2zjm2 + 4.0 * dzjm1
+        bj = d2zj / (dzj * dzj)
+        ajm1 = 1.0 - zjm1 * bjm1
+        mu = 2.0 * w0 * bj / bjm1
+        coef[0, j] = mu
+        coef[1, j] = -bj / bjm2
+        coef[2, j] = mu * w1 / w0
+        coef[3, j] = ajm1
+        bjm2 = bjm1
+        bjm1 = bj
+        zjm2 = zjm1
+        zjm1 = zj
+        dzjm2 = dzjm1
+        dzjm1 = dzj
+        d2zjm2 = d2zjm1
+        d2zjm1 = d2zj
+
+
+def rkc_coefficients(s: int) -> np.ndarray:
+    """RKC2 coefficients of an s-stage step, shape (4, s+1): rows ``μ_j, ν_j, μ̃_j, a_{j-1}``
+    (columns j = 2..s; ``[2, 1]`` is ``μ̃_1``), see the module docstring."""
+    if s < 2:
+        raise ValueError(f"RKC2 needs s >= 2 stages, got {s}")
+    coef = np.zeros((4, s + 1))
+    _coefficients(int(s), coef)
+    return coef
 
 
 @numba.njit(cache=True, inline="always")
@@ -281,52 +255,118 @@ def _wrap(v, L):
     return v
 
 
-@numba.njit(cache=True)
-def _rebuild(
-    wx, wy, wth, ux, uy, half, ileff, wheld, wprev, lastd, cap, track, perm, tmp, itmp, Lx, Ly,
-    cutoff, d0, skin, pi, pj,
-):  # fmt: skip
-    """Sort the working arrays by bin (memory locality) and build the Verlet list on them.
+# rows of the per-cell work array of the kernel (sorted along with the cells at every rebuild)
+(
+    _WX, _WY, _WTH, _UX, _UY, _HALF, _ILEFF, _HELD, _X0, _Y0, _TH0, _F0X, _F0Y, _F0W,
+    _D1X, _D1Y, _D1W, _D2X, _D2Y, _D2W, _FX, _FY, _TAU, _LAM, _AX, _AY, _ATH, _CAP, _FLIP, _EXC,
+    _CAPV, _FLIPV, _EXCV,
+) = range(33)  # fmt: skip
+_NROW = 33
 
-    ``track`` is a 2D array of further per-cell columns (``track[k]``) sorted along. Pairs of two
-    held cells (``wheld`` > 0 both), which cannot move each other, are dropped.
-    """
-    n = wx.size
+
+@numba.njit(cache=True)
+def _rebuild(S, perm, tmp, itmp, Lx, Ly, cutoff, d0, skin, pi, pj):
+    """Sort the rows of the work array by bin (memory locality) and build the Verlet list on
+    them (at the step-start positions). Pairs of two held cells, which cannot move each other,
+    are dropped."""
+    n = S.shape[1]
     nbx = max(1, int(np.floor(Lx / cutoff)))
     nby = max(1, int(np.floor(Ly / cutoff)))
-    start, order = _bin_sort(wx, wy, n, Lx, Ly, nbx, nby)
-    for k in range(track.shape[0]):
-        col = track[k]
+    start, order = _bin_sort(S[_WX], S[_WY], n, Lx, Ly, nbx, nby)
+    for k in range(S.shape[0]):
+        col = S[k]
         for a in range(n):
             tmp[a] = col[order[a]]
         col[:] = tmp
-    for arr in (wx, wy, wth, ux, uy, half, ileff, wheld, wprev, lastd, cap):
-        for a in range(n):
-            tmp[a] = arr[order[a]]
-        arr[:] = tmp
     for a in range(n):
         itmp[a] = perm[order[a]]
     perm[:] = itmp
     pi, pj, npairs = _sorted_pairs(
-        wx, wy, ux, uy, half, Lx, Ly, nbx, nby, start, cutoff, d0, skin, True, pi, pj
-    )
+        S[_WX], S[_WY], S[_UX], S[_UY], S[_HALF], Lx, Ly, nbx, nby, start, cutoff, d0, skin,
+        True, pi, pj,
+    )  # fmt: skip
+    held = S[_HELD]
     kept = 0
     for k in range(npairs):
-        if wheld[pi[k]] == 0.0 or wheld[pj[k]] == 0.0:
+        if held[pi[k]] == 0.0 or held[pj[k]] == 0.0:
             pi[kept] = pi[k]
             pj[kept] = pj[k]
             kept += 1
+    for a in range(n):
+        S[_AX, a] = 0.0
+        S[_AY, a] = 0.0
+        S[_ATH, a] = 0.0
     return pi, pj, kept
 
 
 @numba.njit(cache=True)
-def _moving(wheld, act, idle):
-    """Split the cells into those that move (``act``) and held ones (``idle``), each in order;
-    return their numbers."""
+def _evaluate(S, pi, pj, npairs, Lx, Ly, d0, E, zeta, want_lam, act, n_act, idle, n_idle):
+    """Velocities at the positions in the work array into rows FX, FY, TAU (and the stiffness
+    bound into LAM); held cells get zeros. Returns ``(max overlap, contacts, max Λ)``."""
+    fx = S[_FX]
+    fy = S[_FY]
+    tau = S[_TAU]
+    lam = S[_LAM]
+    n = S.shape[1]
+    for i in range(n):
+        fx[i] = 0.0
+        fy[i] = 0.0
+        tau[i] = 0.0
+        lam[i] = 0.0
+    hmax, nc = _pair_forces(
+        S[_WX], S[_WY], S[_UX], S[_UY], S[_HALF], S[_ILEFF], pi, pj, npairs, Lx, Ly, d0, E,
+        zeta, fx, fy, tau, lam, want_lam,
+    )  # fmt: skip
+    izeta = 1.0 / zeta
+    lammax = 0.0
+    for q in range(n_idle):
+        i = idle[q]
+        fx[i] = 0.0
+        fy[i] = 0.0
+        tau[i] = 0.0
+        lam[i] = 0.0
+    ileff = S[_ILEFF]
+    for q in range(n_act):
+        i = act[q]
+        il = ileff[i]
+        mob = izeta * il
+        fx[i] *= mob
+        fy[i] *= mob
+        tau[i] *= 12.0 * mob * il * il
+        if lam[i] > lammax:
+            lammax = lam[i]
+    return hmax, nc, lammax
+
+
+@numba.njit(cache=True)
+def _place(S, i, dx, dy, dth, Lx, Ly):
+    """Put cell i at its step-start position plus ``(dx, dy, dth)`` (the rotation capped)."""
+    cap = S[_CAP, i]
+    if cap >= 0.0 and abs(dth) > cap:
+        dth = cap if dth > 0.0 else -cap
+    capv = S[_CAPV, i]
+    if capv >= 0.0:
+        dd = np.sqrt(dx * dx + dy * dy)
+        if dd > capv:
+            dx *= capv / dd
+            dy *= capv / dd
+    S[_WX, i] = _wrap(S[_X0, i] + dx, Lx)
+    S[_WY, i] = _wrap(S[_Y0, i] + dy, Ly)
+    if dth != 0.0 or S[_WTH, i] != S[_TH0, i]:
+        th = S[_TH0, i] + dth
+        S[_WTH, i] = th
+        S[_UX, i] = np.cos(th)
+        S[_UY, i] = np.sin(th)
+    return dth, dx, dy
+
+
+@numba.njit(cache=True)
+def _moving(held, act, idle):
+    """Split the cells into those that move (``act``) and held ones (``idle``), each in order."""
     m = 0
     k = 0
-    for i in range(wheld.size):
-        if wheld[i] == 0.0:
+    for i in range(held.size):
+        if held[i] == 0.0:
             act[m] = i
             m += 1
         else:
@@ -335,388 +375,341 @@ def _moving(wheld, act, idle):
     return m, k
 
 
-#: rows of the ``track`` array of the kernel (per-cell columns sorted along with the cells)
-_BUDGET, _GROWN, _WAKE, _REST, _TX, _TY, _TTH, _SPEED = range(8)
-
-
-@numba.njit(cache=True)
-def _decide_rest(wheld, track, pi, pj, npairs, t_span, perm, rest_speed):
-    """Choose the cells held at rest for this call (see "Resting cells"); mark them in ``wheld``.
-
-    Drops the pairs of two held cells and returns ``(npairs, n_rest, hold_a, hold_b)``: the
-    (original) indices of every pair of a resting cell and an integrated one, for the check at
-    the end of the call.
-    """
-    n = wheld.size
-    quiet = np.zeros(n, dtype=np.int8)
-    allowed = rest_speed * t_span
-    for i in range(n):
-        if wheld[i] > 0.0:
-            quiet[i] = 1  # held by the caller: never moves, never charged
-            continue
-        if track[_WAKE, i] > 0.0:
-            continue
-        lag = track[_SPEED, i] * t_span + 0.5 * track[_GROWN, i]
-        if lag <= allowed and lag + REST_RESERVE * allowed <= track[_BUDGET, i]:
-            quiet[i] = 1
-    near = np.zeros(n, dtype=np.int8)  # has a neighbour that is not quiet
-    for k in range(npairs):
-        a = pi[k]
-        b = pj[k]
-        if quiet[a] == 0:
-            near[b] = 1
-        if quiet[b] == 0:
-            near[a] = 1
-    n_rest = 0
-    for i in range(n):
-        if quiet[i] == 1 and near[i] == 0 and wheld[i] == 0.0:
-            track[_REST, i] = 1.0
-            wheld[i] = 1.0
-            n_rest += 1
-    n_link = 0
-    for k in range(npairs):
-        if (track[_REST, pi[k]] > 0.0) != (track[_REST, pj[k]] > 0.0):
-            n_link += 1
-    hold_a = np.empty(n_link, dtype=np.int64)
-    hold_b = np.empty(n_link, dtype=np.int64)
-    kept = 0
-    m = 0
-    for k in range(npairs):
-        a = pi[k]
-        b = pj[k]
-        ra = track[_REST, a] > 0.0
-        rb = track[_REST, b] > 0.0
-        if ra != rb:
-            # resting cell first; the other one is integrated unless the caller holds it
-            hold_a[m] = perm[a] if ra else perm[b]
-            hold_b[m] = perm[b] if ra else perm[a]
-            m += 1
-        if wheld[a] == 0.0 or wheld[b] == 0.0:
-            pi[kept] = a
-            pj[kept] = b
-            kept += 1
-    return kept, n_rest, hold_a, hold_b
-
-
 @numba.njit(cache=True)
 def _relax_kernel(
-    x, y, theta, length, held, n, Lx, Ly, d0, E, zeta, max_move, safety, skin, t_span, max_steps,
-    budget, speed, grown, wake, fail, rest_speed,
+    x, y, theta, length, held, n, Lx, Ly, d0, E, zeta, tol, max_move, skin, t_span, max_steps,
+    dt0,
 ):  # fmt: skip
-    """Integrate the overdamped mechanics of cells ``0..n-1`` in place (see module docstring).
+    """Integrate the overdamped mechanics of cells ``0..n-1`` in place (module docstring).
 
     Cells with ``held > 0`` do not move (they push the others). Works on bin-sorted copies
     (re-sorted at every neighbour-list rebuild) and writes the result back in the original
-    order. With ``budget`` of size n ("Resting cells"), quiet cells are held too and charged,
-    ``wake`` forces cells to be integrated, and a call whose check fails sets ``fail`` on the
-    failing cells and leaves ``x, y, theta, budget`` untouched. Returns ``(t, n_steps,
-    n_rebuilds, max_overlap, final_overlap, dt_min, dt_max, limits, n_rest, status)`` with
-    status 0 (accepted) or 1 (a resting cell over its budget).
+    order. Returns ``(t, n_steps, n_evals, n_rejected, n_rebuilds, max_overlap, final_overlap,
+    dt_min, dt_max, max_stages, limits, dt_next)``.
     """
     r0 = 0.5 * d0
     step = max_move * d0
-    izeta = 1.0 / zeta
-    rest = budget.size == n and n > 0
-    wx = np.empty(n)
-    wy = np.empty(n)
-    wth = np.empty(n)
-    ux = np.empty(n)
-    uy = np.empty(n)
-    half = np.empty(n)
-    ileff = np.empty(n)
+    etol = tol * d0
+    S = np.zeros((_NROW, n))
     perm = np.empty(n, dtype=np.int64)
     tmp = np.empty(n)
     itmp = np.empty(n, dtype=np.int64)
-    fx = np.zeros(n)
-    fy = np.zeros(n)
-    tau = np.zeros(n)
-    lam = np.zeros(n)
-    ax = np.zeros(n)
-    ay = np.zeros(n)
-    ath = np.zeros(n)
-    wheld = np.empty(n)
-    wprev = np.zeros(n)  # ω at the previous sub-step (rad/h)
-    lastd = np.zeros(n)  # |Δθ| taken at the previous sub-step (rad)
-    cap = np.full(n, -1.0)  # bound on |Δθ| per sub-step of a cell in chatter (-1: none)
-    track = np.zeros((8 if rest else 0, n))
+    coef = np.zeros((4, S_MAX + 1))
     lmax = 0.0
     for i in range(n):
-        wheld[i] = held[i]
-        wx[i] = _wrap(x[i], Lx)
-        wy[i] = _wrap(y[i], Ly)
-        wth[i] = theta[i]
-        ux[i] = np.cos(theta[i])
-        uy[i] = np.sin(theta[i])
-        half[i] = 0.5 * length[i]
-        ileff[i] = 1.0 / max(length[i], d0)
+        S[_HELD, i] = held[i]
+        S[_WX, i] = _wrap(x[i], Lx)
+        S[_WY, i] = _wrap(y[i], Ly)
+        S[_WTH, i] = theta[i]
+        S[_UX, i] = np.cos(theta[i])
+        S[_UY, i] = np.sin(theta[i])
+        S[_HALF, i] = 0.5 * length[i]
+        S[_ILEFF, i] = 1.0 / max(length[i], d0)
+        S[_CAP, i] = -1.0
+        S[_CAPV, i] = -1.0
         perm[i] = i
         if length[i] > lmax:
             lmax = length[i]
-        if rest:
-            track[_BUDGET, i] = budget[i]
-            track[_GROWN, i] = grown[i]
-            track[_WAKE, i] = wake[i]
-            track[_SPEED, i] = speed[i]
     cutoff = lmax + d0 + skin
     pi = np.empty(max(16, 4 * n), dtype=np.int64)
     pj = np.empty(max(16, 4 * n), dtype=np.int64)
-    pi, pj, npairs = _rebuild(
-        wx, wy, wth, ux, uy, half, ileff, wheld, wprev, lastd, cap, track, perm, tmp, itmp, Lx,
-        Ly, cutoff, d0, skin, pi, pj,
-    )  # fmt: skip
+    pi, pj, npairs = _rebuild(S, perm, tmp, itmp, Lx, Ly, cutoff, d0, skin, pi, pj)
     n_rebuilds = 1
+    act = np.empty(n, dtype=np.int64)
+    idle = np.empty(n, dtype=np.int64)
+    n_act, n_idle = _moving(S[_HELD], act, idle)
+    hmax, nc, rho = _evaluate(S, pi, pj, npairs, Lx, Ly, d0, E, zeta, True, act, n_act, idle,
+                              n_idle)  # fmt: skip
+    n_evals = 1
+    for i in range(n):
+        S[_X0, i] = S[_WX, i]
+        S[_Y0, i] = S[_WY, i]
+        S[_TH0, i] = S[_WTH, i]
+        S[_F0X, i] = S[_FX, i]
+        S[_F0Y, i] = S[_FY, i]
+        S[_F0W, i] = S[_TAU, i]
+    hmax_all = hmax
     t = 0.0
     n_steps = 0
-    hmax_all = 0.0
-    hmax = 0.0
+    n_rejected = 0
     dt_min = np.inf
     dt_max = 0.0
+    s_most = 0
     limits = np.zeros(4, dtype=np.int64)
-    n_rest = 0
-    act = np.empty(n, dtype=np.int64)  # the cells that move (not held), in working order
-    idle = np.empty(n, dtype=np.int64)  # the held ones
-    n_act = -1  # -1: to be collected
-    n_idle = 0
-    hold_a = np.empty(0, dtype=np.int64)
-    hold_b = np.empty(0, dtype=np.int64)
-    if rest:
-        npairs, n_rest, hold_a, hold_b = _decide_rest(
-            wheld, track, pi, pj, npairs, t_span, perm, rest_speed
-        )
+    h = dt0
+    fresh = True  # a new step-start state: update the chatter caps
+    rejected = False  # the last attempt was rejected (no growth of the step)
+    just_rebuilt = True
+    vmax = 0.0
+    wmax = 0.0
     while t < t_span and n_steps < max_steps:
-        hmax, nc = _pair_forces(
-            wx, wy, ux, uy, half, ileff, pi, pj, npairs, Lx, Ly, d0, E, zeta, fx, fy, tau, lam, True
-        )
-        n_steps += 1
-        if hmax > hmax_all:
-            hmax_all = hmax
         remaining = t_span - t
         if nc == 0:
             # nothing touches: nothing moves for the rest of the span
+            limits[0] += 1
             dt_min = min(dt_min, remaining)
             dt_max = max(dt_max, remaining)
-            limits[0] += 1
+            n_steps += 1
             t = t_span
             break
-        if n_act < 0:
-            n_act, n_idle = _moving(wheld, act, idle)
-        for q in range(n_idle):  # held cells collected forces from their moving neighbours
-            i = idle[q]
-            fx[i] = 0.0
-            fy[i] = 0.0
-            tau[i] = 0.0
-            lam[i] = 0.0
-        vmax2 = 0.0
-        wmax = 0.0
-        lammax = 0.0
-        for q in range(n_act):
-            i = act[q]
-            il = ileff[i]
-            mob = izeta * il  # 1/(ζ l)
-            vx = fx[i] * mob
-            vy = fy[i] * mob
-            w = 12.0 * tau[i] * mob * il * il
-            fx[i] = vx
-            fy[i] = vy
-            tau[i] = w
-            v2 = vx * vx + vy * vy
-            if v2 > vmax2:
-                vmax2 = v2
-            tip = half[i] + r0
-            if w * wprev[i] < 0.0:
-                # the torque reversed: the last rotation passed a switching point of the
-                # contact torque; bracket it (halve the allowed rotation)
-                if cap[i] < 0.0 or lastd[i] < cap[i]:
-                    cap[i] = 0.5 * lastd[i]
-                else:
-                    cap[i] *= 0.5
-            elif cap[i] >= 0.0:
-                cap[i] *= CAP_GROWTH
-                if cap[i] * tip >= step:
-                    cap[i] = -1.0  # out of chatter
-            if cap[i] < 0.0:
-                wt = abs(w) * tip
-                if wt > wmax:
-                    wmax = wt
-            wprev[i] = w
-            if lam[i] > lammax:
-                lammax = lam[i]
-            lam[i] = 0.0
-        dt = remaining
-        which = 0
-        vmax = np.sqrt(vmax2)
+        if fresh:
+            vmax2 = 0.0
+            wmax = 0.0
+            for q in range(n_act):
+                i = act[q]
+                vx = S[_F0X, i]
+                vy = S[_F0Y, i]
+                w = S[_F0W, i]
+                tip = S[_HALF, i] + r0
+                cap = S[_CAP, i]
+                if cap >= 0.0:
+                    cap *= CAP_GROWTH
+                    if cap * tip >= step:
+                        cap = -1.0  # out of chatter
+                    S[_CAP, i] = cap
+                capv = S[_CAPV, i]
+                if capv >= 0.0:
+                    capv *= CAP_GROWTH
+                    if capv >= step:
+                        capv = -1.0
+                    S[_CAPV, i] = capv
+                if capv < 0.0:  # a capped cell does not set the step
+                    v2 = vx * vx + vy * vy
+                    if v2 > vmax2:
+                        vmax2 = v2
+                if cap < 0.0:
+                    wt = abs(w) * tip
+                    if wt > wmax:
+                        wmax = wt
+            vmax = np.sqrt(vmax2)
+            if h <= 0.0:  # first step without a hint: move no cell more than tol d0
+                h = remaining
+                if rho > 0.0:
+                    h = min(h, 1.0 / rho)
+                if vmax > 0.0:
+                    h = min(h, etol / vmax)
+                if wmax > 0.0:
+                    h = min(h, etol / wmax)
+            fresh = False
+        dt = h
+        which = 2
+        if remaining <= dt:
+            dt = remaining
+            which = 0
         if vmax > 0.0 and step / vmax < dt:
             dt = step / vmax
             which = 1
         if wmax > 0.0 and step / wmax < dt:
             dt = step / wmax
-            which = 2
-        if lammax > 0.0 and safety / lammax < dt:
-            dt = safety / lammax
+            which = 1
+        s = _stages(dt, rho)
+        if s > S_MAX:
+            s = S_MAX
+            dt = ((S_MAX - 1.0) ** 2 - 1.0) / (1.54 * RHO_MARGIN * rho)
             which = 3
-        limits[which] += 1
-        last = dt >= remaining
-        if dt < dt_min:
-            dt_min = dt
-        if dt > dt_max:
-            dt_max = dt
+        _coefficients(s, coef)
+        # ---- stages: D_1, then D_j from D_{j-1} (rows D1), D_{j-2} (rows D2)
+        ok = True
         m1 = 0.0
         m2 = 0.0
+        mus1 = coef[2, 1] * dt
         for q in range(n_act):
             i = act[q]
-            vx = fx[i]
-            vy = fy[i]
-            w = tau[i]
-            fx[i] = 0.0
-            fy[i] = 0.0
-            tau[i] = 0.0
-            if vx != 0.0 or vy != 0.0 or w != 0.0:
-                ddx = vx * dt
-                ddy = vy * dt
-                wx[i] = _wrap(wx[i] + ddx, Lx)
-                wy[i] = _wrap(wy[i] + ddy, Ly)
-                if w != 0.0:
-                    dth = w * dt
-                    if cap[i] >= 0.0 and abs(dth) > cap[i]:
-                        dth = cap[i] if dth > 0.0 else -cap[i]
-                    lastd[i] = abs(dth)
-                    th = wth[i] + dth
-                    wth[i] = th
-                    ux[i] = np.cos(th)
-                    uy[i] = np.sin(th)
-                    ath[i] += dth
-                    if rest:
-                        track[_TTH, i] += dth
-                ax[i] += ddx
-                ay[i] += ddy
-                if rest:
-                    track[_TX, i] += ddx
-                    track[_TY, i] += ddy
-            disp = np.sqrt(ax[i] * ax[i] + ay[i] * ay[i]) + half[i] * abs(ath[i])
+            dx = mus1 * S[_F0X, i]
+            dy = mus1 * S[_F0Y, i]
+            dw = mus1 * S[_F0W, i]
+            S[_D2X, i] = 0.0
+            S[_D2Y, i] = 0.0
+            S[_D2W, i] = 0.0
+            S[_D1X, i] = dx
+            S[_D1Y, i] = dy
+            S[_D1W, i] = dw
+            dc, cx, cy = _place(S, i, dx, dy, dw, Lx, Ly)
+            S[_FLIP, i] = 0.0
+            S[_EXC, i] = abs(dc)
+            S[_FLIPV, i] = 0.0
+            S[_EXCV, i] = np.sqrt(cx * cx + cy * cy)
+            ax = S[_AX, i] + cx
+            ay = S[_AY, i] + cy
+            disp = np.sqrt(ax * ax + ay * ay) + S[_HALF, i] * abs(S[_ATH, i] + dc)
             if disp > m1:
                 m2 = m1
                 m1 = disp
             elif disp > m2:
                 m2 = disp
-        if last:
-            t = t_span
+        if m1 + m2 > skin:
+            ok = False
+        j = 2
+        while ok and j <= s:
+            _evaluate(S, pi, pj, npairs, Lx, Ly, d0, E, zeta, False, act, n_act, idle, n_idle)
+            n_evals += 1
+            mu = coef[0, j]
+            nu = coef[1, j]
+            mus = coef[2, j] * dt
+            ajm1 = coef[3, j]
+            m1 = 0.0
+            m2 = 0.0
+            for q in range(n_act):
+                i = act[q]
+                dx = mu * S[_D1X, i] + nu * S[_D2X, i] + mus * (S[_FX, i] - ajm1 * S[_F0X, i])
+                dy = mu * S[_D1Y, i] + nu * S[_D2Y, i] + mus * (S[_FY, i] - ajm1 * S[_F0Y, i])
+                dw = mu * S[_D1W, i] + nu * S[_D2W, i] + mus * (S[_TAU, i] - ajm1 * S[_F0W, i])
+                if S[_TAU, i] * S[_F0W, i] < 0.0:
+                    S[_FLIP, i] = 1.0  # the torque reversed within the step
+                if S[_FX, i] * S[_F0X, i] + S[_FY, i] * S[_F0Y, i] < 0.0:
+                    S[_FLIPV, i] = 1.0  # and the force
+                S[_D2X, i] = S[_D1X, i]
+                S[_D2Y, i] = S[_D1Y, i]
+                S[_D2W, i] = S[_D1W, i]
+                S[_D1X, i] = dx
+                S[_D1Y, i] = dy
+                S[_D1W, i] = dw
+                dc, cx, cy = _place(S, i, dx, dy, dw, Lx, Ly)
+                if abs(dc) > S[_EXC, i]:
+                    S[_EXC, i] = abs(dc)
+                dd = np.sqrt(cx * cx + cy * cy)
+                if dd > S[_EXCV, i]:
+                    S[_EXCV, i] = dd
+                ax = S[_AX, i] + cx
+                ay = S[_AY, i] + cy
+                disp = np.sqrt(ax * ax + ay * ay) + S[_HALF, i] * abs(S[_ATH, i] + dc)
+                if disp > m1:
+                    m2 = m1
+                    m1 = disp
+                elif disp > m2:
+                    m2 = disp
+            if m1 + m2 > skin:
+                ok = False
+            j += 1
+        if not ok:
+            # a stage left the Verlet list's skin: back to the step start, rebuild, retry
+            for q in range(n_act):
+                _place(S, act[q], 0.0, 0.0, 0.0, Lx, Ly)
+            if just_rebuilt:
+                h = 0.5 * dt
+            else:
+                pi, pj, npairs = _rebuild(S, perm, tmp, itmp, Lx, Ly, cutoff, d0, skin, pi, pj)
+                n_rebuilds += 1
+                n_act, n_idle = _moving(S[_HELD], act, idle)
+                just_rebuilt = True
+                h = dt
+            continue
+        # ---- F(Y_s) (with the stiffness bound) and the error estimate
+        hs, ncs, rhos = _evaluate(S, pi, pj, npairs, Lx, Ly, d0, E, zeta, True, act, n_act,
+                                  idle, n_idle)  # fmt: skip
+        n_evals += 1
+        n_steps += 1
+        if s > s_most:
+            s_most = s
+        err = 0.0
+        for q in range(n_act):
+            i = act[q]
+            if S[_TAU, i] * S[_F0W, i] < 0.0:
+                S[_FLIP, i] = 1.0
+            if S[_FX, i] * S[_F0X, i] + S[_FY, i] * S[_F0Y, i] < 0.0:
+                S[_FLIPV, i] = 1.0
+            # a cell whose force (torque) reversed within the step lies within the bracket of
+            # the positions (orientations) its stages visited: that bounds its error
+            tip = S[_HALF, i] + r0
+            e = 0.0
+            if S[_CAPV, i] < 0.0:
+                ex = 0.4 * dt * (S[_F0X, i] + S[_FX, i]) - 0.8 * S[_D1X, i]
+                ey = 0.4 * dt * (S[_F0Y, i] + S[_FY, i]) - 0.8 * S[_D1Y, i]
+                e = np.sqrt(ex * ex + ey * ey)
+                if S[_FLIPV, i] > 0.0 and S[_EXCV, i] < e:
+                    e = S[_EXCV, i]
+            if S[_CAP, i] < 0.0:
+                ew = tip * abs(0.4 * dt * (S[_F0W, i] + S[_TAU, i]) - 0.8 * S[_D1W, i])
+                if S[_FLIP, i] > 0.0 and tip * S[_EXC, i] < ew:
+                    ew = tip * S[_EXC, i]
+                e += ew
+            err += e * e
+        if n_act > 0:
+            err = np.sqrt(err / n_act)
+        err /= etol
+        if err <= 1.0:
+            fac = FAC_MAX if err == 0.0 else min(FAC_MAX, max(FAC_MIN, FAC_SAFE * err ** (-1.0 / 3.0)))
+            if rejected:
+                fac = min(fac, 1.0)
+            hn = dt * fac
+            if which == 0 or which == 1:
+                hn = max(hn, h)  # a step cut short by the span or max_move does not shrink h
+            h = hn
+            rejected = False
+            t = t_span if which == 0 else t + dt
+            limits[which] += 1
+            dt_min = min(dt_min, dt)
+            dt_max = max(dt_max, dt)
+            m1 = 0.0
+            m2 = 0.0
+            for q in range(n_act):
+                i = act[q]
+                cx = min_image_wrapped(S[_WX, i] - S[_X0, i], Lx, 0.5 * Lx)
+                cy = min_image_wrapped(S[_WY, i] - S[_Y0, i], Ly, 0.5 * Ly)
+                S[_X0, i] = S[_WX, i]
+                S[_Y0, i] = S[_WY, i]
+                dc = S[_WTH, i] - S[_TH0, i]
+                S[_TH0, i] = S[_WTH, i]
+                if S[_FLIP, i] > 0.0:
+                    # the torque reversed within the step: a switching point lies within the
+                    # orientations the stages visited; bracket it (halve the allowed rotation)
+                    cap = S[_CAP, i]
+                    exc = S[_EXC, i]
+                    if cap < 0.0 or exc < cap:
+                        cap = 0.5 * exc
+                    else:
+                        cap *= 0.5
+                    S[_CAP, i] = max(cap, CAP_FLOOR * etol / (S[_HALF, i] + r0))
+                if S[_FLIPV, i] > 0.0:
+                    capv = S[_CAPV, i]
+                    exc = S[_EXCV, i]
+                    if capv < 0.0 or exc < capv:
+                        capv = 0.5 * exc
+                    else:
+                        capv *= 0.5
+                    S[_CAPV, i] = max(capv, CAP_FLOOR * etol)
+                ax = S[_AX, i] + cx
+                ay = S[_AY, i] + cy
+                ath = S[_ATH, i] + dc
+                S[_AX, i] = ax
+                S[_AY, i] = ay
+                S[_ATH, i] = ath
+                S[_F0X, i] = S[_FX, i]
+                S[_F0Y, i] = S[_FY, i]
+                S[_F0W, i] = S[_TAU, i]
+                disp = np.sqrt(ax * ax + ay * ay) + S[_HALF, i] * abs(ath)
+                if disp > m1:
+                    m2 = m1
+                    m1 = disp
+                elif disp > m2:
+                    m2 = disp
+            hmax = hs
+            nc = ncs
+            rho = rhos
+            if hmax > hmax_all:
+                hmax_all = hmax
+            fresh = True
+            just_rebuilt = False
+            if m1 + m2 > 0.5 * skin and t < t_span and n_steps < max_steps:
+                pi, pj, npairs = _rebuild(S, perm, tmp, itmp, Lx, Ly, cutoff, d0, skin, pi, pj)
+                n_rebuilds += 1
+                n_act, n_idle = _moving(S[_HELD], act, idle)
+                just_rebuilt = True
         else:
-            t += dt
-        if m1 + m2 > skin and t < t_span and n_steps < max_steps:
-            pi, pj, npairs = _rebuild(
-                wx, wy, wth, ux, uy, half, ileff, wheld, wprev, lastd, cap, track, perm, tmp,
-                itmp, Lx, Ly, cutoff, d0, skin, pi, pj,
-            )  # fmt: skip
-            n_rebuilds += 1
-            n_act = -1  # the cells were re-sorted
-            for i in range(n):
-                ax[i] = 0.0
-                ay[i] = 0.0
-                ath[i] = 0.0
-    status = 0
-    if rest:
-        if n_rest > 0:
-            new_a, new_b = _new_contacts(
-                wx, wy, ux, uy, half, pi, pj, npairs, track, wheld, perm, x, y, theta, Lx, Ly,
-                d0, skin,
-            )  # fmt: skip
-            hold_a = np.concatenate((hold_a, new_a))
-            hold_b = np.concatenate((hold_b, new_b))
-        status = _charge_rest(track, half, r0, perm, hold_a, hold_b, t, wheld, fail)
-        if status != 0:
-            return t, n_steps, n_rebuilds, hmax_all, hmax, 0.0, 0.0, limits, n_rest, status
-        for a in range(n):
-            budget[perm[a]] = track[_BUDGET, a]
-            speed[perm[a]] = track[_SPEED, a]
+            n_rejected += 1
+            rejected = True
+            h = dt * max(FAC_MIN, min(FAC_SAFE, FAC_SAFE * err ** (-1.0 / 3.0)))
+            for q in range(n_act):
+                _place(S, act[q], 0.0, 0.0, 0.0, Lx, Ly)
     for a in range(n):
         i = perm[a]
-        x[i] = wx[a]
-        y[i] = wy[a]
-        theta[i] = wth[a]
+        x[i] = S[_X0, a]
+        y[i] = S[_Y0, a]
+        theta[i] = S[_TH0, a]
     if dt_min == np.inf:
         dt_min = 0.0
-    return t, n_steps, n_rebuilds, hmax_all, hmax, dt_min, dt_max, limits, n_rest, status
-
-
-@numba.njit(cache=True)
-def _new_contacts(
-    wx, wy, ux, uy, half, pi, pj, npairs, track, wheld, perm, x, y, theta, Lx, Ly, d0, skin
-):
-    """Pairs of a resting and an integrated cell that touch at the end of the call but were not
-    neighbours (axis distance ``d0 + skin``) at its start; original indices, resting cell first.
-    """
-    hx = 0.5 * Lx
-    hy = 0.5 * Ly
-    out_a = np.empty(npairs, dtype=np.int64)
-    out_b = np.empty(npairs, dtype=np.int64)
-    m = 0
-    far2 = (d0 + skin) * (d0 + skin)
-    for k in range(npairs):
-        a = pi[k]
-        b = pj[k]
-        ra = track[_REST, a] > 0.0
-        if ra == (track[_REST, b] > 0.0):
-            continue
-        if not ra:
-            a, b = b, a
-        if wheld[b] > 0.0:  # held by the caller: it never moves
-            continue
-        dx0 = min_image_wrapped(wx[a] - wx[b], Lx, hx)
-        dy0 = min_image_wrapped(wy[a] - wy[b], Ly, hy)
-        r2 = closest_offset(dx0, dy0, ux[a], uy[a], half[a], ux[b], uy[b], half[b])[4]
-        if r2 >= d0 * d0:
-            continue
-        ia = perm[a]
-        ib = perm[b]
-        dx0 = min_image_wrapped(_wrap(x[ia], Lx) - _wrap(x[ib], Lx), Lx, hx)
-        dy0 = min_image_wrapped(_wrap(y[ia], Ly) - _wrap(y[ib], Ly), Ly, hy)
-        r2 = closest_offset(
-            dx0, dy0, np.cos(theta[ia]), np.sin(theta[ia]), half[a],
-            np.cos(theta[ib]), np.sin(theta[ib]), half[b],
-        )[4]  # fmt: skip
-        if r2 >= far2:
-            out_a[m] = ia
-            out_b[m] = ib
-            m += 1
-    return out_a[:m], out_b[:m]
-
-
-@numba.njit(cache=True)
-def _charge_rest(track, half, r0, perm, hold_a, hold_b, t, wheld, fail):
-    """The check at the end of a call with resting cells ("Resting cells"); returns the status.
-
-    Measures the speed of every integrated cell (its displacement over the call / t) and charges
-    every resting cell ``speed t + grown/2 + Σ`` (displacement of its linked integrated cells over
-    the call) against its budget. Status 1 marks the cells over budget in ``fail``; the kernel
-    then writes nothing back, so the budgets and speeds in ``track`` count only when it is 0.
-    """
-    n = half.size
-    inv = np.empty(n, dtype=np.int64)
-    disp = np.zeros(n)
-    for a in range(n):
-        inv[perm[a]] = a
-        if track[_REST, a] == 0.0 and wheld[a] == 0.0:
-            d = np.sqrt(track[_TX, a] ** 2 + track[_TY, a] ** 2)
-            d += (half[a] + r0) * abs(track[_TTH, a])
-            disp[a] = d
-            if t > 0.0:
-                track[_SPEED, a] = d / t  # measured over this call (resting cells keep theirs)
-    charge = np.zeros(n)
-    for a in range(n):
-        if track[_REST, a] > 0.0:
-            charge[a] = track[_SPEED, a] * t + 0.5 * track[_GROWN, a]
-    for m in range(hold_a.size):
-        charge[inv[hold_a[m]]] += disp[inv[hold_b[m]]]
-    status = 0
-    for a in range(n):
-        if track[_REST, a] > 0.0 and charge[a] > track[_BUDGET, a]:
-            fail[perm[a]] = 1.0
-            status = 1
-    if status == 0:
-        for a in range(n):
-            if track[_REST, a] > 0.0:
-                track[_BUDGET, a] -= charge[a]
-    return status
+    return (t, n_steps, n_evals, n_rejected, n_rebuilds, hmax_all, hmax, dt_min, dt_max, s_most,
+            limits, h)  # fmt: skip
 
 
 def _check_box(state: CellState, params: CellParams, box: Box) -> float:
@@ -731,115 +724,6 @@ def _check_box(state: CellState, params: CellParams, box: Box) -> float:
     return max(0.0, min(params.skin, 0.5 * min(box.Lx, box.Ly) - lmax - params.d0))
 
 
-def relax(
-    state: CellState,
-    params: CellParams,
-    box: Box,
-    t_span: float,
-    *,
-    max_steps: int | None = None,
-    held: np.ndarray | None = None,
-    rest: RestState | None = None,
-    grown: np.ndarray | None = None,
-) -> tuple[CellState, RelaxInfo]:
-    """Integrate the overdamped mechanics over ``t_span`` hours by adaptive Euler sub-steps.
-
-    Parameters
-    ----------
-    state : CellState
-        Cells; donated (updated in place and returned).
-    params : CellParams
-        Uses ``d0, E, zeta, max_move, safety, skin``.
-    box : Box
-        Periodic box; needs ``min(Lx, Ly) >= 2 (max l + d0)`` so that the minimum image is the
-        only image in contact.
-    t_span : float
-        Time to integrate (h), >= 0.
-    max_steps : int, optional
-        Stop after this many sub-steps even if ``t_span`` is not reached (``info.t`` tells).
-    held : ndarray of bool, optional
-        Cells held in place (walls, obstacles, fixtures in tests): they push the others but do not
-        move; pairs of two held cells are not evaluated. Default: none.
-    rest : RestState, optional
-        Turns on resting cells (module docstring, "Resting cells"): quiet cells are held and
-        charged what they would have moved against their budgets; updated in place. Start with
-        :meth:`RestState.fresh`. Default: every cell is integrated.
-    grown : ndarray of float64, optional
-        With ``rest``: each cell's length change (µm) since the last call; ``inf`` for a cell
-        that was just born. Default zeros.
-
-    Returns
-    -------
-    state : CellState
-        The same object, positions (wrapped into the box) and orientations updated.
-    info : RelaxInfo
-        Number of sub-steps and rebuilds, overlaps, step sizes, resting cells.
-    """
-    if not t_span >= 0:
-        raise ValueError(f"t_span must be >= 0, got {t_span}")
-    ms = np.iinfo(np.int64).max if max_steps is None else int(max_steps)
-    n = state.n
-    hold = _check_held(held, n)
-    budget, speed, grown = _check_rest(rest, grown, n)
-    if n == 0 or t_span == 0 or ms <= 0:
-        return state, RelaxInfo(0.0, 0, 0, 0.0, 0.0, 0.0, 0.0)
-    skin = _check_box(state, params, box)
-
-    def attempt(wake, fail):
-        out = _relax_kernel(
-            state._x, state._y, state._theta, state._length, hold, n, box.Lx, box.Ly,
-            params.d0, params.E, params.zeta, params.max_move, params.safety, skin,
-            float(t_span), ms, budget, speed, grown, wake, fail, params.rest_speed,
-        )  # fmt: skip
-        t, n_steps, n_rebuilds, hmax_all, hmax, dt_min, dt_max, limits, n_rest, status = out
-        info = RelaxInfo(
-            float(t), int(n_steps), int(n_rebuilds), float(hmax_all), float(hmax),
-            float(dt_min), float(dt_max), tuple(int(v) for v in limits), int(n_rest),
-        )  # fmt: skip
-        return int(status), info
-
-    return state, _until_accepted(attempt, budget.size)
-
-
-def _until_accepted(attempt, n: int) -> RelaxInfo:
-    """Run ``attempt(wake, fail) -> (status, info)`` until a call is accepted (status 0).
-
-    Status 1 (a resting cell over its budget, marked in ``fail``) wakes those cells, up to
-    :data:`MAX_REDOS` times; then every cell is integrated. Returns the accepted call's info
-    with the redos counted.
-    """
-    wake = np.zeros(n)
-    fail = np.zeros(n)
-    redos = redo_steps = 0
-    while True:
-        status, info = attempt(wake, fail)
-        if status == 0:
-            return replace(info, redos=redos, redo_steps=redo_steps)
-        redos += 1
-        redo_steps += info.n_steps
-        if redos < MAX_REDOS:
-            wake[fail > 0] = 1.0
-            fail[:] = 0.0
-        else:
-            wake[:] = 1.0
-
-
-def _check_rest(rest, grown, n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """``(budget, speed, grown)`` as the kernel takes them (empty: every cell integrated)."""
-    if rest is None:
-        if grown is not None:
-            raise ValueError("grown is given without rest")
-        return np.zeros(0), np.zeros(0), np.zeros(0)
-    for name in ("budget", "speed"):
-        a = getattr(rest, name)
-        if not (isinstance(a, np.ndarray) and a.dtype == np.float64 and a.shape == (n,)):
-            raise ValueError(f"rest.{name} must be a float64 array of shape ({n},)")
-    g = np.zeros(n) if grown is None else np.asarray(grown, np.float64)
-    if g.shape != (n,) or np.any(g < 0) or np.any(np.isnan(g)):
-        raise ValueError(f"grown must be a non-negative array of shape ({n},)")
-    return rest.budget, rest.speed, g
-
-
 def _check_held(held, n: int) -> np.ndarray:
     """``held`` as a float64 array of 0/1 (zeros when None)."""
     if held is None:
@@ -850,6 +734,104 @@ def _check_held(held, n: int) -> np.ndarray:
     return h.astype(np.float64)
 
 
+def _info(out) -> RelaxInfo:
+    t, ns, ne, nr, nb, hall, hfin, dmin, dmax, smax, limits, hnext = out
+    return RelaxInfo(
+        float(t), int(ns), int(ne), int(nr), int(nb), float(hall), float(hfin), float(dmin),
+        float(dmax), int(smax), tuple(int(v) for v in limits), float(hnext),
+    )  # fmt: skip
+
+
+def relax(
+    state: CellState,
+    params: CellParams,
+    box: Box,
+    t_span: float,
+    *,
+    max_steps: int | None = None,
+    held: np.ndarray | None = None,
+    dt0: float | None = None,
+) -> tuple[CellState, RelaxInfo]:
+    """Integrate the overdamped mechanics over ``t_span`` hours by error-controlled RKC2 steps.
+
+    Parameters
+    ----------
+    state : CellState
+        Cells; donated (updated in place and returned).
+    params : CellParams
+        Uses ``d0, E, zeta, tolerance, max_move, skin``.
+    box : Box
+        Periodic box; needs ``min(Lx, Y) >= 2 (max l + d0)`` so that the minimum image is the
+        only image in contact.
+    t_span : float
+        Time to integrate (h), >= 0.
+    max_steps : int, optional
+        Stop after this many steps (accepted or rejected) even if ``t_span`` is not reached
+        (``info.t`` tells).
+    held : ndarray of bool, optional
+        Cells held in place (walls, obstacles, fixtures in tests): they push the others but do not
+        move; pairs of two held cells are not evaluated. Default: none.
+    dt0 : float, optional
+        First step to try (h), e.g. ``info.dt_next`` of the previous call. Default: one that
+        moves no cell more than ``tolerance d0``.
+
+    Returns
+    -------
+    state : CellState
+        The same object, positions (wrapped into the box) and orientations updated.
+    info : RelaxInfo
+        Steps, force evaluations, rejections, rebuilds, overlaps, step sizes.
+    """
+    if not t_span >= 0:
+        raise ValueError(f"t_span must be >= 0, got {t_span}")
+    ms = np.iinfo(np.int64).max if max_steps is None else int(max_steps)
+    n = state.n
+    hold = _check_held(held, n)
+    if n == 0 or t_span == 0 or ms <= 0:
+        return state, RelaxInfo(0.0, 0, 0, 0, 0, 0.0, 0.0, 0.0, 0.0)
+    skin = _check_box(state, params, box)
+    out = _relax_kernel(
+        state._x, state._y, state._theta, state._length, hold, n, box.Lx, box.Ly, params.d0,
+        params.E, params.zeta, params.tolerance, params.max_move, skin, float(t_span), ms,
+        _check_dt0(dt0),
+    )  # fmt: skip
+    return state, _info(out)
+
+
+def _check_dt0(dt0) -> float:
+    if dt0 is None:
+        return 0.0
+    if not (np.isfinite(dt0) and dt0 >= 0):
+        raise ValueError(f"dt0 must be a finite step >= 0 (h), got {dt0}")
+    return float(dt0)
+
+
+# ---------------------------------------------------------------------------- numpy reference
+
+
+def _velocities_ref(st, params, box, held):
+    """Velocities (held cells: 0), max overlap, contacts and max Λ of the moving cells."""
+    x, y, th, ln = st.x, st.y, st.theta, st.length
+    d0, E = params.d0, params.E
+    i, j = brute_force_pairs(x, y, box, float(ln.max()) + d0)
+    keep = ~(held[i] & held[j])
+    i, j = i[keep], j[keep]
+    fx, fy, tau = contact_forces_reference(x, y, th, ln, i, j, box, d0, E)
+    lam = contact_stiffness_reference(x, y, th, ln, i, j, box, d0, E, params.zeta)
+    from .geometry import segment_closest_reference
+
+    r = segment_closest_reference(
+        x[i], y[i], th[i], ln[i], x[j], y[j], th[j], ln[j], box.Lx, box.Ly
+    )[4]
+    h = d0 - r
+    on = h > 0
+    vx, vy, w = velocities(fx, fy, tau, ln, params)
+    v = np.stack([vx, vy, w])
+    v[:, held] = 0.0
+    lam = np.where(held, 0.0, lam)
+    return v, (float(h.max()) if on.any() else 0.0), int(on.sum()), float(lam.max())
+
+
 def relax_reference(
     state: CellState,
     params: CellParams,
@@ -858,154 +840,139 @@ def relax_reference(
     *,
     max_steps: int | None = None,
     held: np.ndarray | None = None,
-    rest: RestState | None = None,
-    grown: np.ndarray | None = None,
+    dt0: float | None = None,
 ) -> tuple[CellState, RelaxInfo]:
-    """Plain numpy reference of :func:`relax` (brute-force pairs every sub-step, no Verlet list).
-
-    Same step rule, update, ``held`` semantics and resting cells (``rest``, ``grown``); for
-    testing on small colonies. Donates ``state`` like :func:`relax`.
+    """Plain numpy reference of :func:`relax` (brute-force pairs at every evaluation, no Verlet
+    list): the same RKC2 stages, error estimate, step control and chatter brackets. For testing
+    on small colonies. Donates ``state`` like :func:`relax`.
     """
     ms = np.iinfo(np.int64).max if max_steps is None else int(max_steps)
     n = state.n
-    user = _check_held(held, n) > 0
-    budget, speed, grown = _check_rest(rest, grown, n)
+    held = _check_held(held, n) > 0
     if n == 0 or t_span == 0 or ms <= 0:
-        return state, RelaxInfo(0.0, 0, 0, 0.0, 0.0, 0.0, 0.0)
-    skin = _check_box(state, params, box)
-    state.x[:], state.y[:] = box.wrap(state.x, state.y)
-    if budget.size == 0:
-        return state, _relax_reference_loop(state, params, box, t_span, ms, user)
-    start = state.copy()
-
-    def attempt(wake, fail):
-        trial = start.copy()
-        resting, links = _rest_reference(trial, params, box, skin, t_span, user, wake, rest, grown)
-        info = _relax_reference_loop(trial, params, box, t_span, ms, user | resting)
-        info = replace(info, resting=int(resting.sum()))
-        dx, dy = box.min_image(trial.x - start.x, trial.y - start.y)
-        disp = np.hypot(dx, dy) + (0.5 * start.length + params.r0) * np.abs(
-            trial.theta - start.theta
-        )
-        disp = np.where(user | resting, 0.0, disp)
-        charge = np.where(resting, speed * info.t + 0.5 * grown, 0.0)
-        np.add.at(charge, links[0], disp[links[1]])
-        new_a, new_b = _new_contacts_reference(start, trial, params, box, skin, user, resting)
-        np.add.at(charge, new_a, disp[new_b])
-        over = resting & (charge > budget)
-        status = 1 if over.any() else 0
-        fail[:] = over
-        if status == 0:
-            budget[resting] -= charge[resting]
-            measured = ~(user | resting)
-            if info.t > 0:
-                speed[measured] = disp[measured] / info.t
-            state.x[:], state.y[:], state.theta[:] = trial.x, trial.y, trial.theta
-        return status, info
-
-    return state, _until_accepted(attempt, n)
-
-
-def _rest_reference(state, params, box, skin, t_span, user, wake, rest, grown):
-    """Numpy version of the kernel's choice of resting cells (module docstring).
-
-    Returns ``(resting, links)``: the resting cells and the pairs ``(resting, other)`` of
-    neighbours (axis distance below ``d0 + skin``).
-    """
-    x, y, th, ln = state.x, state.y, state.theta, state.length
+        return state, RelaxInfo(0.0, 0, 0, 0, 0, 0.0, 0.0, 0.0, 0.0)
+    _check_box(state, params, box)
     d0 = params.d0
-    i, j = brute_force_pairs(x, y, box, float(ln.max()) + d0 + skin)
-    keep = ~(user[i] & user[j])
-    i, j = i[keep], j[keep]
-    r = segment_closest_reference(
-        x[i], y[i], th[i], ln[i], x[j], y[j], th[j], ln[j], box.Lx, box.Ly
-    )[4]
-    near = r < d0 + skin
-    i, j = i[near], j[near]
-    lag = rest.speed * t_span + 0.5 * grown
-    allowed = params.rest_speed * t_span
-    quiet = user | ((wake == 0) & (lag <= allowed) & (lag + REST_RESERVE * allowed <= rest.budget))
-    loud = np.zeros(state.n, bool)
-    loud[j[~quiet[i]]] = True
-    loud[i[~quiet[j]]] = True
-    resting = quiet & ~loud & ~user
-    cross = resting[i] != resting[j]
-    a = np.where(resting[i], i, j)[cross]
-    b = np.where(resting[i], j, i)[cross]
-    return resting, (a, b)
-
-
-def _new_contacts_reference(start, end, params, box, skin, user, resting):
-    """Numpy version of the kernel's ``_new_contacts``: (resting, integrated) pairs that touch
-    at the end but were not neighbours at the start."""
-    d0 = params.d0
-    x, y, th, ln = end.x, end.y, end.theta, end.length
-    i, j = brute_force_pairs(x, y, box, float(ln.max()) + d0)
-    one = (resting[i] != resting[j]) & ~user[i] & ~user[j]
-    i, j = i[one], j[one]
-    a, b = np.where(resting[i], i, j), np.where(resting[i], j, i)
-    r_end = segment_closest_reference(
-        x[a], y[a], th[a], ln[a], x[b], y[b], th[b], ln[b], box.Lx, box.Ly
-    )[4]
-    x0, y0, th0 = start.x, start.y, start.theta
-    r_start = segment_closest_reference(
-        x0[a], y0[a], th0[a], ln[a], x0[b], y0[b], th0[b], ln[b], box.Lx, box.Ly
-    )[4]
-    new = (r_end < d0) & (r_start >= d0 + skin)
-    return a[new], b[new]
-
-
-def _relax_reference_loop(state, params, box, t_span, ms, held) -> RelaxInfo:
-    """The sub-step loop of :func:`relax_reference` with the cells ``held`` in place."""
-    d0, E = params.d0, params.E
-    cutoff = float(state.length.max()) + d0
+    step, etol = params.max_move * d0, params.tolerance * d0
     state.x[:], state.y[:] = box.wrap(state.x, state.y)
-    t, n_steps, hmax_all, hmax = 0.0, 0, 0.0, 0.0
+    tip = 0.5 * state.length + params.r0
+    q0 = np.stack([state.x.copy(), state.y.copy(), state.theta.copy()])
+    cap, capv = np.full(n, -1.0), np.full(n, -1.0)
+    moving = ~held
+    n_act = int(moving.sum())
+
+    def place(d):
+        """Stage position q0 + d, rotation capped by cap and displacement by capv."""
+        dth = np.where((cap >= 0) & (np.abs(d[2]) > cap), np.copysign(cap, d[2]), d[2])
+        dd = np.hypot(d[0], d[1])
+        scale = np.where((capv >= 0) & (dd > capv), capv / np.where(dd > 0, dd, 1.0), 1.0)
+        cx = np.where(moving, d[0] * scale, 0.0)
+        cy = np.where(moving, d[1] * scale, 0.0)
+        dth = np.where(moving, dth, 0.0)
+        state.x[:], state.y[:] = box.wrap(q0[0] + cx, q0[1] + cy)
+        state.x[held], state.y[held] = q0[0][held], q0[1][held]
+        state.theta[:] = q0[2] + dth
+        return np.abs(dth), np.hypot(cx, cy)
+
+    f0, hmax, nc, rho = _velocities_ref(state, params, box, held)
+    n_evals, hmax_all = 1, hmax
+    t, n_steps, n_rej, s_most = 0.0, 0, 0, 0
+    limits = [0, 0, 0, 0]
     dts = []
-    n = state.n
-    wprev, lastd, cap = np.zeros(n), np.zeros(n), np.full(n, -1.0)
+    h = _check_dt0(dt0)
+    fresh, rejected = True, False
+    vmax = wmax = 0.0
     while t < t_span and n_steps < ms:
-        x, y, th, ln = state.x, state.y, state.theta, state.length
-        i, j = brute_force_pairs(x, y, box, cutoff)
-        keep = ~(held[i] & held[j])
-        i, j = i[keep], j[keep]
-        fx, fy, tau = contact_forces_reference(x, y, th, ln, i, j, box, d0, E)
-        lam = contact_stiffness_reference(x, y, th, ln, i, j, box, d0, E, params.zeta)
-        r = segment_closest_reference(
-            x[i], y[i], th[i], ln[i], x[j], y[j], th[j], ln[j], box.Lx, box.Ly
-        )[4]
-        h = d0 - r
-        n_steps += 1
         remaining = t_span - t
-        if not np.any(h > 0):
-            hmax = 0.0
+        if nc == 0:
+            limits[0] += 1
             dts.append(remaining)
+            n_steps += 1
             t = t_span
             break
-        hmax = float(h.max())
-        hmax_all = max(hmax_all, hmax)
-        vx, vy, w = velocities(fx, fy, tau, ln, params)
-        vx, vy, w = (np.where(held, 0.0, a) for a in (vx, vy, w))
-        lam = np.where(held, 0.0, lam)
-        # chatter bracketing (see the module docstring)
-        tip = 0.5 * ln + params.r0
-        flip = w * wprev < 0
-        cap = np.where(
-            flip,
-            np.where((cap < 0) | (lastd < cap), 0.5 * lastd, 0.5 * cap),
-            np.where(cap >= 0, cap * CAP_GROWTH, cap),
-        )
-        cap = np.where(~flip & (cap >= 0) & (cap * tip >= params.max_move * params.d0), -1.0, cap)
-        wprev = np.where(held, wprev, w)
-        dt = choose_dt(vx, vy, np.where(cap < 0, w, 0.0), ln, lam, params, remaining)
-        dts.append(dt)
-        dth = w * dt
-        dth = np.where((cap >= 0) & (np.abs(dth) > cap), np.copysign(cap, dth), dth)
-        lastd = np.where(w != 0, np.abs(dth), lastd)
-        moving = (vx != 0) | (vy != 0) | (w != 0)
-        xn, yn = box.wrap(x + vx * dt, y + vy * dt)
-        state.x[:] = np.where(moving, xn, x)
-        state.y[:] = np.where(moving, yn, y)
-        state.theta[:] = th + dth
-        t = t_span if dt >= remaining else t + dt
-    return RelaxInfo(float(t), n_steps, n_steps, hmax_all, hmax, float(min(dts)), float(max(dts)))
+        if fresh:
+            grown = cap * CAP_GROWTH
+            cap = np.where(moving & (cap >= 0), np.where(grown * tip >= step, -1.0, grown), cap)
+            grown = capv * CAP_GROWTH
+            capv = np.where(moving & (capv >= 0), np.where(grown >= step, -1.0, grown), capv)
+            vmax = float(np.where(capv < 0, np.hypot(f0[0], f0[1]), 0.0).max())
+            wmax = float(np.where(cap < 0, np.abs(f0[2]) * tip, 0.0).max())
+            if h <= 0:
+                h = remaining
+                if rho > 0:
+                    h = min(h, 1.0 / rho)
+                if vmax > 0:
+                    h = min(h, etol / vmax)
+                if wmax > 0:
+                    h = min(h, etol / wmax)
+            fresh = False
+        dt, which = h, 2
+        if remaining <= dt:
+            dt, which = remaining, 0
+        if vmax > 0 and step / vmax < dt:
+            dt, which = step / vmax, 1
+        if wmax > 0 and step / wmax < dt:
+            dt, which = step / wmax, 1
+        s = rkc_stages(dt, rho)
+        if s > S_MAX:
+            s, which = S_MAX, 3
+            dt = ((S_MAX - 1.0) ** 2 - 1.0) / (1.54 * RHO_MARGIN * rho)
+        coef = rkc_coefficients(s)
+        d2 = np.zeros((3, n))
+        d1 = coef[2, 1] * dt * f0
+        exc, excv = place(d1)
+        flip, flipv = np.zeros(n, bool), np.zeros(n, bool)
+        for jj in range(2, s + 1):
+            f, _, _, _ = _velocities_ref(state, params, box, held)
+            n_evals += 1
+            flip |= f[2] * f0[2] < 0
+            flipv |= f[0] * f0[0] + f[1] * f0[1] < 0
+            mu, nu, mus, ajm1 = coef[0, jj], coef[1, jj], coef[2, jj] * dt, coef[3, jj]
+            d1, d2 = mu * d1 + nu * d2 + mus * (f - ajm1 * f0), d1
+            a, b = place(d1)
+            exc, excv = np.maximum(exc, a), np.maximum(excv, b)
+        fs, hs, ncs, rhos = _velocities_ref(state, params, box, held)
+        n_evals += 1
+        n_steps += 1
+        s_most = max(s_most, s)
+        flip |= fs[2] * f0[2] < 0
+        flipv |= fs[0] * f0[0] + fs[1] * f0[1] < 0
+        est = 0.4 * dt * (f0 + fs) - 0.8 * d1
+        er = np.hypot(est[0], est[1])
+        er = np.where(capv < 0, np.where(flipv, np.minimum(er, excv), er), 0.0)
+        ew = tip * np.abs(est[2])
+        ew = np.where(cap < 0, np.where(flip, np.minimum(ew, tip * exc), ew), 0.0)
+        e = np.where(moving, er + ew, 0.0)
+        err = float(np.sqrt((e * e).sum() / n_act)) / etol if n_act else 0.0
+        if err <= 1.0:
+            fac = FAC_MAX if err == 0 else min(FAC_MAX, max(FAC_MIN, FAC_SAFE * err ** (-1 / 3)))
+            if rejected:
+                fac = min(fac, 1.0)
+            hn = dt * fac
+            if which in (0, 1):
+                hn = max(hn, h)
+            h, rejected = hn, False
+            t = t_span if which == 0 else t + dt
+            limits[which] += 1
+            dts.append(dt)
+            flip &= moving
+            flipv &= moving
+            nc_ = np.where((cap < 0) | (exc < cap), 0.5 * exc, 0.5 * cap)
+            cap = np.where(flip, np.maximum(nc_, CAP_FLOOR * etol / tip), cap)
+            nv = np.where((capv < 0) | (excv < capv), 0.5 * excv, 0.5 * capv)
+            capv = np.where(flipv, np.maximum(nv, CAP_FLOOR * etol), capv)
+            q0 = np.stack([state.x.copy(), state.y.copy(), state.theta.copy()])
+            f0, hmax, nc, rho = fs, hs, ncs, rhos
+            hmax_all = max(hmax_all, hmax)
+            fresh = True
+        else:
+            n_rej += 1
+            rejected = True
+            h = dt * max(FAC_MIN, min(FAC_SAFE, FAC_SAFE * err ** (-1 / 3)))
+            place(np.zeros((3, n)))
+    state.x[:], state.y[:], state.theta[:] = q0
+    info = RelaxInfo(
+        float(t), n_steps, n_evals, n_rej, 0, hmax_all, hmax, float(min(dts)) if dts else 0.0,
+        float(max(dts)) if dts else 0.0, s_most, tuple(limits), float(h),
+    )  # fmt: skip
+    return state, info

@@ -38,35 +38,19 @@ class CellParams:
         Friction per unit length (Pa·h) in ``dr/dt = F/(ζ l)``, ``ω = 12 τ/(ζ l³)``.
     kick : float
         Half-width (rad) of the uniform random orientation kick of each daughter, in ``[0, π]``.
+    tolerance : float
+        Local error allowed per mechanics step (``motion``): the embedded estimate of each cell's
+        position error (centre plus cap tip by rotation) must stay below ``tolerance d0``
+        (dimensionless). The default is chosen by measurement (README, Performance): a relaxing
+        Hertz pair ends within 2% of the exact overlap; the global error falls like
+        ``tolerance^{2/3}`` (second-order steps, error per step controlled).
     max_move : float
-        Largest displacement of any cell centre, and of any cap tip by rotation, in one mechanics
-        sub-step, as a fraction of ``d0`` (dimensionless). Default 0.01: it bounds the position
-        error of a step to 1% of d0 (well below the d0/4 rasterisation of the observables), keeps a
-        freshly overlapping pair (h up to ~d0/2 after division) from jumping through its
-        equilibrium, and makes the skin of the Verlet list last at least ``skin/(2 max_move)``
-        sub-steps. For the explicit Euler scheme the relative error of a relaxing Hertz pair is
-        about ``max_move d0 / h`` (see ``motion``), so accurate transients need smaller values.
-    safety : float
-        Stiffness bound of the step: ``dt <= safety / Λ`` with Λ the rigorous upper bound of the
-        largest eigenvalue of the linearised mechanics (see ``motion.relax``). Explicit Euler is
-        stable for ``Λ dt < 2`` and non-oscillatory for ``Λ dt < 1``; the default 1.0 keeps jammed
-        colonies (many contacts, small velocities) from the Euler instability that the displacement
-        bound alone cannot see, with room for the geometric stiffness that Λ leaves out (smaller
-        by ~h/d0). Must be in ``(0, 2)``.
+        Cap on the step: no cell centre, and no cap tip by rotation, moves more than
+        ``max_move d0`` at the velocities of the start of a step (fraction of d0). Accuracy is
+        set by ``tolerance``; the cap only keeps a step from jumping far into new contacts.
     skin : float
         Verlet skin (µm): a pair is kept in the contact list while its segment distance is below
         ``d0 + skin``; the list is rebuilt when cells have moved enough to invalidate it.
-    rest_lag : float
-        Resting cells (``motion``, "Resting cells"): the most motion each cell may have left out
-        over a whole run by not being integrated while it is quiet, as a fraction of ``d0``
-        (dimensionless, >= 0). Default 0.01, the same as ``max_move``: what resting leaves out is
-        at most one sub-step's move. 0 integrates every cell always.
-    rest_speed : float
-        A cell is quiet when it would move (centre plus cap tip by rotation) and grow (half its
-        length change) by less than this per hour (µm/h, > 0). Default 1e-4: a quiet cell takes
-        at least ``rest_lag d0 / rest_speed`` = 100 h to use up its allowance. A cell rests only
-        while its budget also covers ``REST_RESERVE`` calls at this speed, so above
-        ``rest_lag d0 / (4 t_span)`` no cell rests.
     """
 
     d0: float = 1.0
@@ -76,11 +60,9 @@ class CellParams:
     E: float = 3e5
     zeta: float = 200.0
     kick: float = 0.1
-    max_move: float = 0.01
-    safety: float = 1.0
+    tolerance: float = 2.5e-4
+    max_move: float = 0.1
     skin: float = 0.3
-    rest_lag: float = 0.01
-    rest_speed: float = 1e-4
 
     def __post_init__(self) -> None:
         for name in self.__dataclass_fields__:
@@ -104,16 +86,14 @@ class CellParams:
             raise ValueError(f"zeta must be > 0, got {self.zeta}")
         if not 0 <= self.kick <= math.pi:
             raise ValueError(f"kick must be in [0, pi], got {self.kick}")
+        if not 0 < self.tolerance <= 0.1:
+            raise ValueError(
+                f"tolerance must be in (0, 0.1] (fraction of d0 per step), got {self.tolerance}"
+            )
         if not 0 < self.max_move <= 0.5:
             raise ValueError(f"max_move must be in (0, 0.5] (fraction of d0), got {self.max_move}")
-        if not 0 < self.safety < 2:
-            raise ValueError(f"safety must be in (0, 2), got {self.safety}")
         if self.skin < 0:
             raise ValueError(f"skin must be >= 0, got {self.skin}")
-        if self.rest_lag < 0:
-            raise ValueError(f"rest_lag must be >= 0 (fraction of d0), got {self.rest_lag}")
-        if self.rest_speed <= 0:
-            raise ValueError(f"rest_speed must be > 0 (µm/h), got {self.rest_speed}")
 
     @property
     def r0(self) -> float:

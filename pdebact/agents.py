@@ -14,10 +14,10 @@ if its effect is in the scene:
 2. **growth** (``growth``): the exact integral of the growth law over :math:`\Delta t` at that c,
    clamped at :math:`l_{max}`; then **division** of every ready cell with probability
    :math:`1 - e^{-k_{div}\Delta t}` (`particles.grow`, `particles.divide`);
-3. **mechanics** (``mechanics``): the overdamped Hertz dynamics over :math:`\Delta t` in adaptive
-   explicit sub-steps (`particles.relax`); the nutrient is not sub-cycled: it is solved once per
-   coupling step, while the mechanics takes as many sub-steps as its stability and ``max_move``
-   bound require;
+3. **mechanics** (``mechanics``): the overdamped Hertz dynamics over :math:`\Delta t` in
+   error-controlled stabilised explicit steps (`particles.relax`, first step the last call's
+   proposal); the nutrient is not sub-cycled: it is solved once per coupling step, while the
+   mechanics takes as many steps as its ``tolerance`` requires;
 4. **nutrient** (``consumption`` and/or ``nutrient_diffusion``): each cell's uptake is linearised,
    :math:`k_c A_i f(c) \approx k_c A_i c/(1 + c_i)` with :math:`c_i` read at its new position, and
    deposited onto the grid with the same bilinear weights (`particles.deposit`), giving a sink rate
@@ -72,25 +72,13 @@ def cell_params(scene: Scene, spec: AgentSpec) -> particles.CellParams:
         phi=g.get("phi", 0.0),
         k_div=g.get("k_div", 0.0),
         kick=g.get("kick", 0.0),
-        E=m.get("E", 3e5),
-        zeta=m.get("zeta", 200.0),
-        max_move=m.get("max_move", 0.01),
-        safety=m.get("safety", 1.0),
-        rest_lag=m.get("rest_lag", 0.01),
-        rest_speed=_rest_speed(scene, m.get("rest_lag", 0.01), m.get("rest_speed", "auto")),
+        **{k: m[k] for k in MECHANICS_KEYS if k in m},
     )
 
 
-def _rest_speed(scene: Scene, rest_lag: float, value: float | str) -> float:
-    """``effects.mechanics.rest_speed`` (µm/h); "auto" spends the allowance evenly over the run.
-
-    A cell that rests at this speed for the whole of ``scene.t_end`` leaves out exactly
-    ``rest_lag d0``.
-    """
-    if value != "auto":
-        return float(value)
-    # with rest_lag = 0 no cell rests; the floor only keeps CellParams' rest_speed > 0
-    return max(rest_lag, 1e-12) * scene.initial.d0 / scene.t_end
+#: the ``effects.mechanics`` keys that are `particles.CellParams` fields of the same name (the
+#: scene schema fills in their defaults; without the effect CellParams' own defaults hold)
+MECHANICS_KEYS = ("E", "zeta", "tolerance", "max_move")
 
 
 def inoculum(scene: Scene, rng: np.random.Generator) -> particles.CellState:
@@ -141,13 +129,10 @@ class AgentModel:
         self._rate = np.zeros(self.grid.n_cells)
         self.t = 0.0
         self.steps = 0
-        self.mechanics_substeps = 0
+        self.mechanics_substeps = 0  # mechanics steps (accepted and rejected)
+        self.mechanics_evals = 0  # force evaluations (the work)
         self.max_overlap = 0.0
-        # resting cells (`particles.relax`): budgets and measured speeds; None: off
-        self._rest = None
-        if spec.mechanics is not None and self.params.rest_lag > 0:
-            self._rest = particles.RestState.fresh(self.cells.n, self.params)
-        self.resting = 0  # cells held at rest in the last mechanics call
+        self._mech_dt = 0.0  # the mechanics step proposed by the last call (0: none yet)
         self.linear_method = "cg" if scene.solver.method == "auto" else scene.solver.method
         self.backend = "fipy"
         self.nutrient = None
@@ -211,7 +196,9 @@ class AgentModel:
         return self.params.area(self.cells.length)
 
     def solver_stats(self) -> dict[str, Any]:
-        stats = {"mechanics": {"substeps": self.mechanics_substeps}}
+        stats = {
+            "mechanics": {"substeps": self.mechanics_substeps, "evals": self.mechanics_evals}
+        }
         if self.nutrient is not None:
             stats["c"] = {"solves": self.nutrient.solves, "iterations": self.nutrient.iterations}
         return stats
@@ -232,8 +219,9 @@ class AgentModel:
             "steps": np.int64(self.steps),
             "consumed": np.float64(self.consumed),
             "substeps": np.int64(self.mechanics_substeps),
+            "mech_evals": np.int64(self.mechanics_evals),
+            "mech_dt": np.float64(self._mech_dt),
             "rng_state": np.str_(json.dumps(self._rng.bit_generator.state)),
-            **self._rest_arrays(),
         }
 
     def restore(self, arrays: Mapping[str, np.ndarray]) -> None:
@@ -251,42 +239,27 @@ class AgentModel:
         self.consumed = float(arrays["consumed"])
         self.mechanics_substeps = int(arrays["substeps"])
         self._rng.bit_generator.state = json.loads(str(arrays["rng_state"]))
-        if self._rest is not None:
-            n = self.cells.n
-            if "rest_budget" in arrays:
-                self._rest = particles.RestState(
-                    np.array(arrays["rest_budget"], np.float64),
-                    np.array(arrays["rest_speed"], np.float64),
-                )
-            else:  # a checkpoint written without resting cells: start them afresh
-                self._rest = particles.RestState.fresh(n, self.params)
-            if self._rest.budget.shape != (n,) or self._rest.speed.shape != (n,):
-                raise ValueError(f"rest_budget/rest_speed do not have the {n} cells' shape")
-
-    def _rest_arrays(self) -> dict[str, np.ndarray]:
-        if self._rest is None:
-            return {}
-        return {"rest_budget": self._rest.budget.copy(), "rest_speed": self._rest.speed.copy()}
+        # a checkpoint written before the error-controlled mechanics has no step proposal (the
+        # next call chooses its first step afresh); its resting-cell arrays are not used
+        self.mechanics_evals = int(arrays["mech_evals"]) if "mech_evals" in arrays else 0
+        self._mech_dt = float(arrays["mech_dt"]) if "mech_dt" in arrays else 0.0
 
     # ------------------------------------------------------------------ stepping
 
     def step(self, dt: float) -> None:
         """One coupling step of length ``dt`` hours (order in the module docstring)."""
         spec, g = self.spec, self.grid
-        before = None
         if spec.growth is not None and self.cells.n:
-            if self._rest is not None:
-                before = (self.cells.n, self.cells.length.copy(), self.cells.id.copy())
             particles.grow(self.cells, self.c_at_cells(), self.params, dt)
             self.cells, _ = particles.divide(self.cells, self.params, self.box, dt, self._rng)
         if spec.mechanics is not None and self.cells.n:
-            rest = {}
-            if self._rest is not None:
-                rest = {"rest": self._rest, "grown": self._grown_since(before)}
-            self.cells, info = particles.relax(self.cells, self.params, self.box, dt, **rest)
-            self.mechanics_substeps += info.n_steps + info.redo_steps
+            self.cells, info = particles.relax(
+                self.cells, self.params, self.box, dt, dt0=self._mech_dt
+            )
+            self.mechanics_substeps += info.n_steps
+            self.mechanics_evals += info.n_evals
             self.max_overlap = info.final_overlap
-            self.resting = info.resting
+            self._mech_dt = info.dt_next
         if self.nutrient is not None:
             c_old = self.c
             old_total = c_old.sum()
@@ -307,24 +280,6 @@ class AgentModel:
                 self.consumed += float((weights * c_new).sum() * g.cell_volume)
         self.t += dt
         self.steps += 1
-
-    def _grown_since(self, before) -> np.ndarray:
-        """Each cell's length change over growth and division (``inf`` for a daughter).
-
-        ``before`` is ``(n, length, id)`` from before growth (None: nothing grew). The resting
-        state follows the divisions (`particles.RestState.divided`): the mothers' slots are
-        those whose id changed.
-        """
-        st = self.cells
-        if before is None:
-            return np.zeros(st.n)
-        n0, length0, id0 = before
-        kept = st.id[:n0] == id0
-        if st.n > n0:
-            self._rest.divided(np.flatnonzero(~kept))
-        grown = np.full(st.n, np.inf)
-        grown[:n0] = np.where(kept, np.abs(st.length[:n0] - length0), np.inf)
-        return grown
 
     def advance(self, t_target: float, dt: float | None = None, on_step=None) -> None:
         """Step to ``t_target`` exactly, in equal steps no longer than ``dt`` (scene dt)."""

@@ -161,10 +161,10 @@ class Mechanics(Effect):
     r"""Hertz repulsion between overlapping rods, overdamped motion.
 
     :math:`F = E d_0^{1/2} h^{3/2}` between the closest points of the axes (overlap h),
-    :math:`\dot{\bm r} = \bm F/(\zeta l)`, :math:`\omega = 12\tau/(\zeta l^3)`; adaptive explicit
-    sub-steps that move no cell more than ``max_move`` × d0. Quiet cells (starved, jammed) are
-    held while what they would have moved stays within ``rest_lag`` × d0 over the run
-    (`particles.motion`, "Resting cells").
+    :math:`\dot{\bm r} = \bm F/(\zeta l)`, :math:`\omega = 12\tau/(\zeta l^3)`; stabilised
+    explicit (Runge–Kutta–Chebyshev) steps whose estimated position error per step stays below
+    ``tolerance`` × d0 for every cell (`particles.motion`). These are the defaults of
+    `particles.CellParams` too (a test checks that they agree).
     """
 
     name = "mechanics"
@@ -172,26 +172,17 @@ class Mechanics(Effect):
     params = {
         "E": Param("float", default=3e5, bound="positive", doc="elastic modulus, Pa"),
         "zeta": Param("float", default=200.0, bound="positive", doc="friction per length, Pa·h"),
+        "tolerance": Param(
+            "float",
+            default=2.5e-4,
+            bound="positive",
+            doc="largest estimated position error of a cell per step, fraction of d0",
+        ),
         "max_move": Param(
-            "float", default=0.01, bound="positive", doc="largest sub-step move, fraction of d0"
-        ),
-        "safety": Param(
             "float",
-            default=1.0,
+            default=0.1,
             bound="positive",
-            doc="stiffness bound of the step, Λ dt ≤ safety < 2",
-        ),
-        "rest_lag": Param(
-            "float",
-            default=0.01,
-            bound="nonnegative",
-            doc="motion a quiet cell may leave out over the run, fraction of d0 (0: none)",
-        ),
-        "rest_speed": Param(
-            "float|auto",
-            default="auto",
-            bound="positive",
-            doc='speed below which a cell is quiet, µm/h ("auto": rest_lag d0 / t_end)',
+            doc="cap on a cell's move per step at its start velocity, fraction of d0",
         ),
     }
 

@@ -71,7 +71,7 @@ class Guard:
                 n = int((~np.isfinite(a)).sum())
                 raise DivergenceError(
                     f"cell {name} is not finite for {n} cells at t = {t:.6g}; "
-                    "rerun with a smaller effects.mechanics.max_move or scene.dt"
+                    "rerun with a smaller effects.mechanics.tolerance or scene.dt"
                 )
         l_max = model.params.l_max
         if st.n and (st.length.min() < 0 or st.length.max() > l_max * (1 + 1e-12)):

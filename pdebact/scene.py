@@ -468,21 +468,9 @@ def _check_petsc(effects: dict) -> None:
 def _check_agents(domain: dict, initial: dict, effects: dict, dt: float) -> None:
     Lx, Ly, d0 = domain["Lx"], domain["Ly"], initial["d0"]
     mech = effects.get("mechanics", {})
-    from particles.motion import REST_RESERVE
-
-    rest_speed, rest_lag = mech.get("rest_speed", "auto"), mech.get("rest_lag", 0.01)
-    most = rest_lag * d0 / (REST_RESERVE * dt)
-    if rest_speed != "auto" and rest_lag > 0 and rest_speed > most:
-        raise SceneError(
-            "effects.mechanics.rest_speed",
-            f"must be at most rest_lag d0 / ({REST_RESERVE:g} dt) = {most:.3g} µm/h, or no cell "
-            "can rest (its budget must cover that many steps of it)",
-        )
-    if mech.get("safety", 1.0) >= 2.0:
-        raise SceneError(
-            "effects.mechanics.safety", "must be below 2 (Euler is unstable at Λ dt ≥ 2)"
-        )
-    if mech.get("max_move", 0.01) > 0.5:
+    if mech.get("tolerance", 0.0) > 0.1:
+        raise SceneError("effects.mechanics.tolerance", "must be at most 0.1 (a fraction of d0)")
+    if mech.get("max_move", 0.0) > 0.5:
         raise SceneError("effects.mechanics.max_move", "must be at most 0.5 (a fraction of d0)")
     l_max = effects.get("growth", {}).get("l_max", 3.0)
     if "growth" in effects and l_max <= d0:
