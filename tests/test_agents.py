@@ -133,11 +133,12 @@ def test_bin_front_heights():
         ({"domain.boundary": "neumann"}, "domain.boundary"),
         ({"effects.mechanics.E": -1.0}, "effects.mechanics.E"),
         ({"effects.mechanic": {}}, "effects.mechanic"),
-        ({"effects.mechanics.safety": 2.0}, "effects.mechanics.safety"),
         ({"effects.mechanics.max_move": 0.6}, "effects.mechanics.max_move"),
-        # a budget of 0.01 d0 cannot cover 4 steps of 0.01 h at 0.3 µm/h: no cell could rest
-        ({"effects.mechanics.rest_speed": 0.3}, "effects.mechanics.rest_speed"),
-        ({"effects.mechanics.rest_lag": -0.01}, "effects.mechanics.rest_lag"),
+        ({"effects.mechanics.tolerance": 0.2}, "effects.mechanics.tolerance"),
+        ({"effects.mechanics.tolerance": 0.0}, "effects.mechanics.tolerance"),
+        # keys of the explicit Euler mechanics with resting cells, which are gone
+        ({"effects.mechanics.safety": 1.0}, "effects.mechanics.safety"),
+        ({"effects.mechanics.rest_lag": 0.01}, "effects.mechanics.rest_lag"),
     ],
 )
 def test_agent_refusals(override, key):
@@ -201,6 +202,18 @@ def test_agent_run_writes_outputs_and_resumes_bit_for_bit(tmp_path):
     ).read_bytes()
 
 
+def test_mechanics_defaults_are_the_particles_defaults():
+    """One home for the numbers: the scene schema's mechanics defaults equal CellParams'."""
+    import particles
+    from pdebact.agents import MECHANICS_KEYS
+    from pdebact.effects import Mechanics
+
+    p = particles.CellParams()
+    assert set(MECHANICS_KEYS) == set(Mechanics.params)
+    for k in MECHANICS_KEYS:
+        assert Mechanics.params[k].default == getattr(p, k), k
+
+
 def starved_strip():
     """A relaxed strip of 200 rods on a poor plate (C0 = 0.5): the interior is soon starved and
     creeps slowly; ten rods are about to be ready to divide. Returns (cells, box sides)."""
@@ -214,52 +227,37 @@ def starved_strip():
     return cells, (box.Lx, box.Ly)
 
 
-def cell_lag(a, b, box):
-    """Centre displacement plus cap-tip displacement by rotation between two colonies (µm)."""
-    dx, dy = box.min_image(a.x - b.x, a.y - b.y)
-    return np.hypot(dx, dy) + np.abs(a.theta - b.theta) * (0.5 * a.length + 0.5)
+STRIP_EFFECTS = {"growth": {"k_div": 1.0}, "mechanics": {}, "consumption": {},
+                 "nutrient_diffusion": {}}  # fmt: skip
 
 
-def test_resting_cells_leave_the_colony_as_integrated():
-    """Issue #6 item 4: quiet cells are not integrated until something near them changes, and
-    the colony is the one with every cell integrated (same seed) within the mechanics tolerance:
-    within the allowance rest_lag d0, and far inside what halving the mechanics step changes."""
+def strip_model(t_end, **overrides):
     cells, L = starved_strip()
-    effects = {
-        "growth": {"k_div": 1.0},
-        "mechanics": {},
-        "consumption": {},
-        "nutrient_diffusion": {},
-    }
+    sc = agent_scene(STRIP_EFFECTS, cells=cells, C0=0.5, L=L, n=(int(L[0]), int(L[1])),
+                     t_end=t_end, **overrides)  # fmt: skip
+    return pdebact.build(sc)
 
-    def run(t_end=4.0, **overrides):
-        sc = agent_scene(
-            effects, cells=cells, C0=0.5, L=L, n=(int(L[0]), int(L[1])), t_end=t_end, **overrides
-        )
-        m = pdebact.build(sc)
-        m.resting_seen = []
-        m.advance(t_end, on_step=lambda *a: m.resting_seen.append(m.resting))
-        return m
 
-    full = run(**{"effects.mechanics.rest_lag": 0.0})
-    fine = run(
-        **{
-            "effects.mechanics.rest_lag": 0.0,
-            "effects.mechanics.max_move": 0.005,
-            "effects.mechanics.safety": 0.5,
-        }
-    )
-    rest = run(**{"effects.mechanics.rest_speed": 0.01})
-    assert full.cells.n > 200 and np.array_equal(rest.cells.id, full.cells.id)  # same divisions
-    assert full.resting_seen == [0] * 400 and max(rest.resting_seen) > 40
-    allowance = rest.params.rest_lag * rest.params.d0
-    assert 0 <= rest._rest.budget.min() < 0.1 * allowance  # some cells spent nearly all of it
-    lag = cell_lag(rest.cells, full.cells, full.box).max()
-    assert 0 < lag <= allowance
-    assert lag < 0.1 * cell_lag(fine.cells, full.cells, full.box).max()
-    # the resting state is part of the checkpoint: a restart continues bit for bit
-    half = run(t_end=2.0, **{"effects.mechanics.rest_speed": 0.01})
-    again = pdebact.build(half.scene)
-    again.restore(half.checkpoint_arrays())
-    again.advance(4.0)
-    assert again.cells.equals(rest.cells) and np.array_equal(again._rest.budget, rest._rest.budget)
+def test_restart_continues_bit_for_bit_and_old_checkpoints_load():
+    """The mechanics' step proposal is part of the checkpoint: a restart continues bit for bit.
+    A checkpoint of the explicit-Euler mechanics (resting-cell arrays, no step proposal) loads
+    and runs on."""
+    full = strip_model(2.0)
+    full.advance(2.0)
+    half = strip_model(2.0)
+    half.advance(1.0)
+    arrays = half.checkpoint_arrays()
+    again = strip_model(2.0)
+    again.restore(arrays)
+    again.advance(2.0)
+    assert again.cells.equals(full.cells) and again.mechanics_evals == full.mechanics_evals
+    old = {k: v for k, v in arrays.items() if k not in ("mech_dt", "mech_evals")}
+    old.update(rest_budget=np.zeros(half.cells.n), rest_speed=np.zeros(half.cells.n))
+    legacy = strip_model(2.0)
+    legacy.restore(old)
+    legacy.advance(2.0)
+    assert legacy.cells.n == full.cells.n and np.array_equal(legacy.cells.id, full.cells.id)
+    dx, dy = full.box.min_image(legacy.cells.x - full.cells.x, legacy.cells.y - full.cells.y)
+    assert np.hypot(dx, dy).max() < 0.05  # only the first step of the call after restart differs
+
+

@@ -88,7 +88,8 @@ def test_params_validation_and_derived():
         dict(kick=4.0),
         dict(max_move=0),
         dict(max_move=0.6),
-        dict(safety=2.0),
+        dict(tolerance=0.0),
+        dict(tolerance=0.2),
         dict(skin=-0.1),
         dict(phi=math.nan),
     ):
