@@ -139,21 +139,22 @@ def test_work_precision_quick(tmp_path):
     fipy = next(r for r in snb if r["backend"] == "fipy")
     assert fipy["paired_max_rel_diff"] < 1e-3 * tol[0]["speed_se"] / tol[0]["speed"]
     assert fipy["cpu_s"] > tol[0]["cpu_s"]
-    # agents, Hertz pair: error = c·max_move·d0/h + O((max_move·d0/h)²) (first order, motion.py)
-    pair = sorted(res["agents"], key=lambda r: -r["max_move"])
+    # agents, Hertz pair: second order with the error per step controlled: error ∝ tol^{2/3}
+    pair = sorted(res["agents"], key=lambda r: -r["tolerance"])
     for big, small in pairwise(pair):
-        assert small["error"] < big["error"]
-        if big["error_estimate"] <= 0.1:
-            c_big, c_small = (r["error"] / r["error_estimate"] for r in (big, small))
-            assert abs(c_big - c_small) <= big["error_estimate"]
+        assert small["error"] < big["error"] and small["substeps"] >= big["substeps"]
+        if big["tolerance"] <= 1e-4:  # asymptotic: the ratio of successive errors is the order
+            measured = big["error"] / small["error"]
+            assert measured == pytest.approx(big["error_estimate"] / small["error_estimate"],
+                                             rel=0.15)  # fmt: skip
     # agents, colony: the window is short enough that every run divides the same cells
     colony = res["colony"]
     assert all(r["ids_match"] for r in colony)
     ino = [r for r in colony if r["phase"] == "inoculum"]
     for h in sorted({r["horizon"] for r in ino}):
-        rs = sorted((r for r in ino if r["horizon"] == h), key=lambda r: -r["max_move"])
-        # pushing the inoculum apart is set by the displacement bound: the error falls with it,
-        # and a finer step costs more sub-steps
+        rs = sorted((r for r in ino if r["horizon"] == h), key=lambda r: -r["tolerance"])
+        # pushing the inoculum apart is set by the error control: the error falls with the
+        # tolerance, and a tighter one costs more force evaluations
         for big, small in pairwise(rs):
             assert small["rms_dr"] < big["rms_dr"]
             assert small["substeps"] >= big["substeps"]

@@ -47,10 +47,10 @@ error. Error bars are the ensemble standard errors of the case and the reference
 counts as *resolved* when |error| + 2 SE is below it.
 
 **Agents** (a) two collinear rods relaxing an overlap, against the analytic
-h(t) = (h0^{-1/2} + E√d0 t/(ζl))^{-2}, for a range of the mechanics step bound ``max_move``; (b) a
+h(t) = (h0^{-1/2} + E√d0 t/(ζl))^{-2}, for a range of the mechanics ``tolerance``; (b) a
 growing colony (built-in ``agents-line``, 75 cells in 50 × 100 µm, grown to t0 with the default
-``max_move`` = 0.01) stepped on from the same state and seed with ``max_move`` = 0.04 … 0.005
-against a fine-step reference: the positional difference of cells matched by id (the runs divide
+``tolerance``) stepped on from the same state and seed with ``tolerance`` = 4e-3 … 2.5e-4
+against a tight-tolerance reference (costs in force evaluations): the positional difference of cells matched by id (the runs divide
 the same cells at the same steps as long as the ids match, which is checked) after a short horizon.
 
 For each part, the script prints the cheapest setting that reaches 1% and 0.1%.
@@ -263,12 +263,12 @@ def snb_front(quick: bool = True) -> list[dict]:
 def agent_pair(quick: bool = True) -> list[dict]:
     import particles
 
-    moves = (0.03, 0.01, 0.003, 0.001, 3e-4, 1e-4)
+    tols = (1e-3, 3e-4, 1e-4, 3e-5, 1e-5, 3e-6)
     if not quick:
-        moves = (0.1, *moves, 3e-5)
+        tols = (3e-3, *tols, 1e-6)
     rows = []
-    for m in moves:
-        p = particles.CellParams(max_move=m)
+    for m in tols:
+        p = particles.CellParams(tolerance=m)
         l, h0, T = 2.0, 0.1, 5e-3
         box = particles.Box(40.0, 40.0)
         st = particles.CellState.from_arrays([10.0, 10.0 + l + p.d0 - h0], [10.0, 10.0],
@@ -279,23 +279,23 @@ def agent_pair(quick: bool = True) -> list[dict]:
         cpu = time.process_time() - t0
         h = p.d0 - (st.x[1] - st.x[0] - l)
         exact = (h0**-0.5 + p.E * math.sqrt(p.d0) * T / (p.zeta * l)) ** -2
-        rows.append({"max_move": m, "substeps": info.n_steps, "cpu_s": cpu, "overlap": h,
+        rows.append({"tolerance": m, "substeps": info.n_evals, "cpu_s": cpu, "overlap": h,
                      "exact": exact, "error": abs(h / exact - 1),
-                     # first-order estimate of the motion docstring: ≈ max_move d0 / h
-                     "error_estimate": m * p.d0 / h})  # fmt: skip
+                     # second order with the error per step controlled: ∝ tolerance^{2/3}
+                     "error_estimate": (m / tols[0]) ** (2 / 3)})  # fmt: skip
     return rows
 
 
 def colony_plan(quick: bool) -> dict:
-    """Start times of the two phases (h), horizons (h), ``max_move`` values and the reference."""
+    """Start times of the two phases (h), horizons (h), ``tolerance`` values and the reference."""
     if quick:
         return {"phases": (("inoculum", 0.0), ("grown", 6.0)),
                 "horizons": (0.005, 0.02, 0.1, 0.5),
-                "moves": (0.04, 0.02, 0.01, 0.005, 0.0025), "ref": 0.000625}  # fmt: skip
+                "moves": (4e-3, 1e-3, 2.5e-4), "ref": 1e-5}  # fmt: skip
     return {"phases": (("inoculum", 0.0), ("grown", 12.0)),
             "horizons": (0.005, 0.02, 0.05, 0.1, 0.25, 0.5, 1.0, 2.0),
-            "moves": (0.04, 0.02, 0.01, 0.005, 0.0025, 0.00125, 0.000625),
-            "ref": 0.0003125}  # fmt: skip
+            "moves": (4e-3, 1e-3, 5e-4, 2.5e-4, 1.25e-4, 6e-5),
+            "ref": 3e-6}  # fmt: skip
 
 
 def _snapshot(model) -> tuple[np.ndarray, ...]:
@@ -317,16 +317,16 @@ def _colony_phase(phase: str, t0: float, plan: dict) -> list[dict]:
     warm.advance(t0 + base.dt)
     runs = {}
     for m in (*plan["moves"], plan["ref"]):
-        model = pdebact.build(base.replace(**{"effects.mechanics.max_move": m}))
+        model = pdebact.build(base.replace(**{"effects.mechanics.tolerance": m}))
         model.restore(state)
-        # which bound sets the mechanics sub-steps, over one coupling step from the start state
+        # what sets the mechanics steps, over one coupling step from the start state
         _, info = particles.relax(model.cells.copy(), model.params, model.box, base.dt)
         snaps, cpus, subs = [], [], []
-        sub0, c0 = model.mechanics_substeps, time.process_time()
+        sub0, c0 = model.mechanics_evals, time.process_time()
         for h in hs:
             model.advance(t0 + h)
             cpus.append(time.process_time() - c0)
-            subs.append(model.mechanics_substeps - sub0)
+            subs.append(model.mechanics_evals - sub0)
             snaps.append(_snapshot(model))
         runs[m] = (snaps, cpus, subs, info.limits)
     ref, cpu_ref, sub_ref, _ = runs[plan["ref"]]
@@ -344,20 +344,20 @@ def _colony_phase(phase: str, t0: float, plan: dict) -> list[dict]:
             dth = (th[a] - thr[b] + np.pi / 2) % np.pi - np.pi / 2
             dr = np.hypot(dx, dy)
             rows.append({
-                "phase": phase, "t0": t0, "max_move": m, "reference": plan["ref"], "horizon": h,
+                "phase": phase, "t0": t0, "tolerance": m, "reference": plan["ref"], "horizon": h,
                 "n_cells": int(i.size), "n_cells_ref": int(ir.size), "ids_match": match,
                 "n_matched": int(common.size), "rms_dr": float(np.sqrt(np.mean(dr**2))),
                 "max_dr": float(dr.max()), "rms_dtheta": float(np.sqrt(np.mean(dth**2))),
                 "cpu_s": cpus[k], "substeps": subs[k], "cpu_ref_s": cpu_ref[k],
                 "substeps_ref": sub_ref[k],
-                "frac_step_displacement": (limits[1] + limits[2]) / n_lim,
-                "frac_step_stiffness": limits[3] / n_lim,
+                "frac_step_displacement": limits[1] / n_lim,
+                "frac_step_error": limits[2] / n_lim,
             })  # fmt: skip
     return rows
 
 
 def agent_colony(quick: bool = True) -> list[dict]:
-    """A colony stepped from one state with several ``max_move``, against a fine-step one.
+    """A colony stepped from one state with several mechanics ``tolerance``, against a fine-step one.
 
     Two phases of built-in ``agents-line``: from the inoculum (randomly oriented, overlapping
     cells pushed apart: fast motion) and from a grown colony (slow growth-driven motion).
@@ -431,12 +431,12 @@ def _plot(out, nb, snb, pair, colony) -> None:
     ax = axes[4]
     ax.loglog([r["substeps"] for r in pair], [r["error"] for r in pair], "o-", label="measured")
     ax.loglog([r["substeps"] for r in pair], [r["error_estimate"] for r in pair], "k:",
-              label="max_move·d0/h (motion.py)")  # fmt: skip
+              label="∝ tolerance^(2/3)")  # fmt: skip
     for r in pair:
-        ax.annotate(f"{r['max_move']:g}", (r["substeps"], r["error"]), fontsize=7)
+        ax.annotate(f"{r['tolerance']:g}", (r["substeps"], r["error"]), fontsize=7)
     ax.set_ylim(top=1.0)
     ax.set_ylabel("relative error of the overlap")
-    ax.set_title("agents: Hertz pair relaxation, max_move")
+    ax.set_title("agents: Hertz pair relaxation, tolerance")
     ax = axes[5]
     hs = sorted({r["horizon"] for r in colony})
     for phase, ls in (("inoculum", "-"), ("grown", "--")):
@@ -447,9 +447,9 @@ def _plot(out, nb, snb, pair, colony) -> None:
                       "o" + ls, color=color, ms=4, label=f"{phase}, after {h:g} h")  # fmt: skip
             if h == hs[-1]:
                 for r in rs:
-                    ax.annotate(f"{r['max_move']:g}", (r["substeps"], r["rms_dr"]), fontsize=7)
+                    ax.annotate(f"{r['tolerance']:g}", (r["substeps"], r["rms_dr"]), fontsize=7)
     ax.set_ylabel("rms |Δr| of cells matched by id (d0)")
-    ax.set_title(f"agents: colony vs max_move = {colony[0]['reference']:g}")
+    ax.set_title(f"agents: colony vs tolerance = {colony[0]['reference']:g}")
     for i, ax in enumerate(axes):
         ax.axhline(0.01, color="k", lw=0.6)
         ax.axhline(0.001, color="k", lw=0.6, ls="--")
@@ -480,7 +480,7 @@ def _report(res: dict) -> None:
     for level in (0.01, 0.001):
         r = cheapest(res["agents"], "error", level)
         best = "none" if r is None else (
-            f"max_move={r['max_move']:g}: {r['error']:.2e}, {r['substeps']} sub-steps, "
+            f"tolerance={r['tolerance']:g}: {r['error']:.2e}, {r['substeps']} sub-steps, "
             f"{r['cpu_s'] * 1e3:.1f} ms")  # fmt: skip
         print(f"agents pair <= {level:g}: {best}")
     hs = sorted({r["horizon"] for r in res["colony"]})
@@ -490,7 +490,7 @@ def _report(res: dict) -> None:
             for level in (0.01, 0.001):
                 r = cheapest(rs, "rms_dr", level, cost="substeps")  # ms of CPU: jitter
                 best = "none" if r is None else (
-                    f"max_move={r['max_move']:g}: {r['rms_dr']:.2e} d0, {r['substeps']} "
+                    f"tolerance={r['tolerance']:g}: {r['rms_dr']:.2e} d0, {r['substeps']} "
                     f"sub-steps, {r['cpu_s']:.3f} s")  # fmt: skip
                 print(f"agents colony ({phase}) after {h:g} h, rms |Δr| <= {level:g} d0: {best}")
     print("NB cases: dx, dt, backend, tol, CPU s, error vs continuum / discrete / reference")
@@ -518,16 +518,16 @@ def _report(res: dict) -> None:
               f"{r['error']:+.2e} ± {r['error_se']:.1e}  mf {r['mf_error_estimate']:+.2e}"
               f"{tight}{pair}")  # fmt: skip
     print(
-        "agents colony: phase, max_move, horizon h, cells, ids match, rms |Δr|, max |Δr|, rms Δθ, "
+        "agents colony: phase, tolerance, horizon h, cells, ids match, rms |Δr|, max |Δr|, rms Δθ, "
         "CPU s, sub-steps (reference: CPU s, sub-steps)"
     )
     for r in res["colony"]:
-        print(f"  {r['phase']:<8} {r['max_move']:<7g} {r['horizon']:<5g} {r['n_cells']:>4} "
+        print(f"  {r['phase']:<8} {r['tolerance']:<7g} {r['horizon']:<5g} {r['n_cells']:>4} "
               f"{r['ids_match']!s:5} "
               f"{r['rms_dr']:.2e} {r['max_dr']:.2e} {r['rms_dtheta']:.2e} {r['cpu_s']:6.3f} "
               f"{r['substeps']:>7} ({r['cpu_ref_s']:.2f}, {r['substeps_ref']}); "
-              f"step set by displacement {r['frac_step_displacement']:.2f}, "
-              f"stiffness {r['frac_step_stiffness']:.2f}")  # fmt: skip
+              f"step set by max_move {r['frac_step_displacement']:.2f}, "
+              f"error control {r['frac_step_error']:.2f}")  # fmt: skip
     print("CPU s by part: " + ", ".join(f"{k} {v:.1f}" for k, v in res["cpu_s"].items()))
 
 
