@@ -27,6 +27,7 @@ from typing import Any
 import numpy as np
 
 from .errors import DivergenceError, SolverError
+from .scene import seam_margin
 
 #: relative error of the total mass that counts as a failure (conservation is exact to round-off)
 MASS_TOLERANCE = 1e-10
@@ -298,3 +299,12 @@ class Guard:
         if self.reference is not None and total > self.reference * (1 + 1e-12) + 1e-300:
             raise DivergenceError(f"total nutrient increased at t = {t:.6g}; {ADVICE}")
         self.reference = total
+        Ly = model.box.Ly
+        seam = seam_margin(l_max, model.params.d0)
+        if st.n and (st.y.min() < seam or st.y.max() > Ly - seam):
+            raise DivergenceError(
+                f"the colony reached the box's periodic seam y = 0 = Ly at t = {t:.6g} (a cell "
+                f"centre within l_max + d0 = {seam:g} µm of it): past this its fronts would "
+                "measure the box; rerun with a taller box (domain.Ly, domain.ny) or a shorter "
+                "scene.t_end"
+            )

@@ -612,6 +612,13 @@ def _check_agents(domain: dict, initial: dict, effects: dict, dt: float, given: 
                 )
             if ln < 0 or ("growth" in effects and ln > l_max):
                 raise SceneError(f"initial.cells[{i}]", f"length {ln} is not in [0, l_max]")
+            seam = seam_margin(l_max, d0)
+            if not seam <= y <= Ly - seam:
+                raise SceneError(
+                    f"initial.cells[{i}]",
+                    f"y = {y} lies within l_max + d0 = {seam:g} µm of the box's periodic seam "
+                    "y = 0 = Ly, where the colony's fronts cannot be told apart",
+                )
     else:
         if initial["cells"] is not None:
             raise SceneError(
@@ -624,6 +631,20 @@ def _check_agents(domain: dict, initial: dict, effects: dict, dt: float, given: 
             raise SceneError("initial.y0", f"must lie inside the box [0, {Ly})")
         if initial["strip"] is None:
             initial["strip"] = l_max
+        seam = seam_margin(l_max, d0)
+        half = 0.5 * initial["strip"]
+        if initial["y0"] - half < seam or initial["y0"] + half > Ly - seam:
+            raise SceneError(
+                "initial.y0",
+                f"the inoculum strip comes within {seam:g} µm (l_max + d0) of the box's periodic "
+                "seam y = 0 = Ly, where the colony's fronts cannot be told apart; move it inward",
+            )
+
+
+def seam_margin(l_max: float, d0: float) -> float:
+    """How close (µm) a cell centre may come to the periodic seam y = 0 = L_y of an agent box
+    before the upper and lower fronts of the colony can no longer be told apart."""
+    return l_max + d0
 
 
 def load_scene(
