@@ -214,9 +214,9 @@ def test_spectral_bytes_per_cell_cover_what_is_measured(nonlinear):
     over = {"domain.nx": n, "domain.ny": n, "solver.backend": "spectral", "output.png": False}
     over["effects.bacteria_diffusion.nonlinear"] = nonlinear
     sc = load_scene("snb-front", overrides=over)
-    small = {**over, "domain.nx": 8, "domain.ny": 8}
-    warm = pdebact.build(load_scene("snb-front", overrides=small))
-    warm.step(sc.dt)  # compile outside the trace
+    warm = pdebact.build(sc)
+    for _ in range(3):  # compile every kernel these steps use (and fill numba's caches) first
+        warm.step(sc.dt)
     del warm
     gc.collect()
     tracemalloc.start()
