@@ -5,11 +5,12 @@ lattice filling a strip of the periodic box (free space above and below, so the 
 relax and expand), compiles the kernels on a small colony first, and then reports
 
 * ``relax``: one :func:`~particles.motion.relax` call over a long span stopped after a fixed
-  number of sub-steps, and
+  number of steps, and
 * ``grow``: repeated :func:`~particles.colony.advance` steps (growth at fixed c, division,
   relaxation) of ``dt`` hours each,
 
-as cell-steps/s = cells × mechanics sub-steps / wall seconds (compile time excluded).
+as cell-evaluations/s = cells × force evaluations (all stages of all steps) / wall seconds
+(compile time excluded).
 """
 
 from __future__ import annotations
@@ -78,7 +79,7 @@ def bench_relax(
     repeat: int = 3,
     shuffle: bool = False,
 ) -> dict:
-    """Time ``n_steps`` mechanics sub-steps of a dense colony, ``repeat`` times.
+    """Time ``n_steps`` mechanics steps of a dense colony, ``repeat`` times.
 
     With ``shuffle`` the cells are stored in random order (like an old colony whose daughters
     were appended at the end). Returns a dict; ``cell_steps_per_s`` is from the fastest repeat,
@@ -102,11 +103,11 @@ def bench_relax(
     return {
         "mode": "relax-shuffled" if shuffle else "relax",
         "cells": st.n,
-        "steps": info.n_steps,
+        "steps": info.n_evals,
         "rebuilds": info.n_rebuilds,
         "wall_s": wall,
-        "cell_steps_per_s": st.n * info.n_steps / wall,
-        "cell_steps_per_s_median": st.n * info.n_steps / float(np.median(walls)),
+        "cell_steps_per_s": st.n * info.n_evals / wall,
+        "cell_steps_per_s_median": st.n * info.n_evals / float(np.median(walls)),
         "dt_min_h": info.dt_min,
         "dt_max_h": info.dt_max,
         "max_overlap": info.max_overlap,
@@ -132,9 +133,9 @@ def bench_grow(
     t0 = time.perf_counter()
     for _ in range(n_outer):
         st, _, info = advance(st, c, p, box, dt, rng)
-        steps += info.n_steps
+        steps += info.n_evals
         rebuilds += info.n_rebuilds
-        cell_steps += st.n * info.n_steps
+        cell_steps += st.n * info.n_evals
     wall = time.perf_counter() - t0
     return {
         "mode": "grow",
@@ -150,7 +151,7 @@ def bench_grow(
 def main(argv: list[str] | None = None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("sizes", nargs="*", type=int, default=[1000, 10000, 30000])
-    ap.add_argument("--steps", type=int, default=1000, help="sub-steps of the relax benchmark")
+    ap.add_argument("--steps", type=int, default=1000, help="steps of the relax benchmark")
     ap.add_argument("--outer", type=int, default=10, help="outer steps of the grow benchmark")
     ap.add_argument("--repeat", type=int, default=3, help="repeats of the relax benchmark")
     args = ap.parse_args(argv)
@@ -167,9 +168,9 @@ def main(argv: list[str] | None = None) -> None:
             med = r.get("cell_steps_per_s_median")
             extra = f" (median {med:.3e})" if med else ""
             print(
-                f"{r['mode']:14s} N={r['cells']:6d} steps={r['steps']:5d} "
+                f"{r['mode']:14s} N={r['cells']:6d} evals={r['steps']:5d} "
                 f"rebuilds={r['rebuilds']:4d} wall={r['wall_s']:.3f}s "
-                f"cell-steps/s={r['cell_steps_per_s']:.3e}{extra}"
+                f"cell-evals/s={r['cell_steps_per_s']:.3e}{extra}"
             )
 
 

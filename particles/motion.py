@@ -38,32 +38,45 @@ would not beat RKC2 in force-like passes over the pairs. The step is therefore R
   ``D_j = μ_j D_{j-1} + ν_j D_{j-2} + μ̃_j dt (F(Y_{j-1}) - a_{j-1} F_0)`` (``F`` the velocities,
   coefficients from the Chebyshev polynomials, :func:`rkc_coefficients`);
 * **error estimate** ``e = (4/5)(Y_0 - Y_s) + (2/5) dt (F_0 + F(Y_s))`` (third order local
-  error of the second order solution), per cell the position error ``|e_r| + (l/2 + r0)|e_θ|``
-  (µm; centre plus cap tip by rotation), and the step is accepted when
-  ``max_i |e_i| <= tolerance d0``. ``F(Y_s)`` is the next step's ``F_0`` (first same as last),
-  so an accepted step costs s evaluations;
+  error of the second order solution), per cell the position error ``e_i = |e_r| + (l/2 +
+  r0)|e_θ|`` (µm; centre plus cap tip by rotation), and the step is accepted when the RMS of
+  ``e_i`` over the moving cells is at most ``tolerance d0`` (the weighted RMS norm of rkc.f and
+  SUNDIALS). ``F(Y_s)`` is the next step's ``F_0`` (first same as last), so an accepted step
+  costs s evaluations;
 * **step control** ``dt_new = dt min(10, max(0.1, 0.8 err^{-1/3}))`` (no growth after a
   rejection), capped so that no centre and no uncapped cap tip moves more than ``max_move d0``
   at the rate ``F_0`` in a step, and by ``S_MAX`` stages.
 
-With the default ``tolerance`` the relative error of a relaxing Hertz pair stays within 2%
-(tested), and the number of force evaluations in a grown colony is set by accuracy, not by the
-stiffness (README, Performance).
+Why the RMS and not the largest ``e_i``: the contact forces are discontinuous where the closest
+points of two nearly parallel rods jump from one end of their overlap to the other, and in a
+dense colony some cell crosses such a switch in almost every step, with an error of first order
+in dt. With the largest ``e_i`` those crossings set every step: on a 4795-cell agents-paper
+colony a coupling step took over 20 times the force evaluations of the RMS at the same
+tolerance, for a colony that differed from a tight reference by less than 0.01 d0 either way
+(README, Performance). With the default ``tolerance`` the relative error of a relaxing Hertz pair
+stays within 2% (tested); the global error falls like ``tolerance^{2/3}``.
 
-Torque chatter
---------------
-The force acts at the closest points of the two axes, and for two nearly parallel rods the
-closest point jumps from one end of the overlap to the other as their relative angle passes
-zero: the torque is discontinuous there (e.g. a short daughter cell pressed between two
-neighbours). An error-controlled step would shrink until the chatter across the switching
-orientation is below the tolerance. Each cell therefore brackets its switching points: when its
-ω at the start of a step has the opposite sign of its ω at the start of the previous step, its
-rotation in the step is capped at half of its last rotation (and the cap halves again at every
-further flip); without a flip the cap grows by ``CAP_GROWTH`` = 1.2 per step and is dropped once
-the cap tip it allows exceeds ``max_move d0``. The cap holds at every stage (a capped cell's
-stage orientations stay within ``θ_0 ± cap``), and a capped cell's rotation does not enter the
-error estimate or the step bound. The cell thus converges onto the switching orientation (the
-Filippov sliding solution of the discontinuous dynamics) instead of oscillating around it.
+What was measured in choosing the scheme (README, Performance): in grown colonies the steps of
+this integrator are set by the error control, not by the stiffness (a few stages per step), so
+the stabilised step removes the stiffness bound that set 98% of the explicit Euler sub-steps;
+but the force switches of the closest-point contact law, not the stiffness, then set the work
+per coupling step, which stays close to Euler's at equal accuracy.
+
+Torque and force chatter
+------------------------
+For two nearly parallel rods the torque (and, less, the force) of their contact is
+discontinuous where the closest points switch: a short daughter pressed between two neighbours
+chatters across the switching orientation. Each cell brackets its switching points: when its ω
+at a stage or at the end of a step has the opposite sign of its ω at the start (for the force:
+a negative dot product of the velocities), a switching point lies within the orientations
+(positions) its stages visited. The error of such a cell in that step is at most that bracket
+(its estimate is replaced by the bracket when that is smaller), and from the next step on its
+rotation (displacement) per step is capped at half the bracket, halved again at every further
+reversal; without one the cap grows by ``CAP_GROWTH`` = 1.2 per step and is dropped once it
+allows ``max_move d0``. The cap holds at every stage, a capped cell's motion does not enter the
+error estimate or the ``max_move`` bound, and a cap never falls below ``CAP_FLOOR`` × the
+tolerance. The cell thus converges onto the switching orientation (the Filippov sliding
+solution of the discontinuous dynamics) instead of oscillating around it.
 
 Neighbour list
 --------------
@@ -628,7 +641,9 @@ def _relax_kernel(
             err = np.sqrt(err / n_act)
         err /= etol
         if err <= 1.0:
-            fac = FAC_MAX if err == 0.0 else min(FAC_MAX, max(FAC_MIN, FAC_SAFE * err ** (-1.0 / 3.0)))
+            fac = FAC_MAX
+            if err > 0.0:
+                fac = min(FAC_MAX, max(FAC_MIN, FAC_SAFE * err ** (-1.0 / 3.0)))
             if rejected:
                 fac = min(fac, 1.0)
             hn = dt * fac

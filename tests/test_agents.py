@@ -261,3 +261,30 @@ def test_restart_continues_bit_for_bit_and_old_checkpoints_load():
     assert np.hypot(dx, dy).max() < 0.05  # only the first step of the call after restart differs
 
 
+
+
+@pytest.mark.slow
+def test_colony_statistics_at_the_default_tolerance_equal_the_tight_ones():
+    """Issue #17: an ensemble of small colonies (line inoculum of overlapping rods, fast
+    divisions, 2 h) at the default mechanics tolerance and at 1e-5 (the Hertz pair's error is
+    then 0.3% against 1.5%): cell numbers, covered area and the rms height of the colony (its
+    front) agree within two standard errors of the ensembles (different seeds are independent
+    colonies; the same seeds are used at both tolerances)."""
+
+    def stats(tol):
+        rows = []
+        for seed in range(5):
+            sc = agent_scene({"growth": {"k_div": 1.0}, "mechanics": {"tolerance": tol}},
+                             t_end=2.0, **{"scene.seed": seed, "initial.n_cells": 30})  # fmt: skip
+            m = pdebact.build(sc)
+            m.advance(2.0)
+            y = m.cells.y
+            rows.append((m.cells.n, m.covered_area(), float(np.std(y))))
+        return np.array(rows, float)
+
+    default, tight = stats(pdebact.effects.Mechanics.params["tolerance"].default), stats(1e-5)
+    assert default[:, 0].min() > 30  # the colonies did grow and divide
+    for k in range(3):
+        a, b = default[:, k], tight[:, k]
+        se = math.sqrt(a.var(ddof=1) / a.size + b.var(ddof=1) / b.size)
+        assert abs(a.mean() - b.mean()) <= 2 * se, (k, a, b)

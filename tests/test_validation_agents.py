@@ -117,19 +117,19 @@ def test_measures_stop_when_the_colony_fills_the_box():
     assert agents_nutrient.member_measures(unbounded, Lx, 1e9)["t_measured"] == 90.0
 
 
-def test_resting_timer_reads_a_run(tmp_path, capsys):
-    """`validation.resting` times a saved colony with and without resting cells."""
+def test_mechanics_call_timer_reads_a_run(tmp_path, capsys):
+    """`validation.mechanics_call` times one mechanics call of a saved colony per tolerance."""
     import pdebact
-    from validation import resting
+    from validation import mechanics_call
 
     sc = pdebact.load_scene(
         "agents-line",
         overrides={"scene.t_end": 1.0, "output.every": 0.5, "output.png": False, "initial.C0": 1.0},
     )
     pdebact.run(sc, out=tmp_path / "run", progress=False)
-    rows = resting.measure(tmp_path / "run", rest_speeds=(1e-30, 0.1), repeat=1)
-    assert [r["rest_speed"] for r in rows] == [1e-30, 0.1]
-    assert rows[0]["resting"] == 0 and rows[1]["resting"] > 0  # 0.1 µm/h holds some
-    assert all(r["integrated_ms"] > 0 and r["resting_ms"] > 0 for r in rows)
-    resting.main([str(tmp_path / "run"), "--rest-speed", "0.1", "--repeat", "1"])
-    assert capsys.readouterr().out.splitlines()[-1].startswith("0.1 | ")
+    rows = mechanics_call.measure(tmp_path / "run", tolerances=(1e-3, 1e-5), repeat=1)
+    assert [r["tolerance"] for r in rows] == [1e-3, 1e-5]
+    assert rows[0]["evals"] < rows[1]["evals"] and rows[1]["max_dr"] == 0.0
+    assert all(r["ms"] > 0 and r["n_cells"] > 0 for r in rows)
+    mechanics_call.main([str(tmp_path / "run"), "--tolerance", "1e-3", "--repeat", "1"])
+    assert capsys.readouterr().out.splitlines()[-1].startswith("0.001 | ")

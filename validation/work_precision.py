@@ -50,8 +50,9 @@ counts as *resolved* when |error| + 2 SE is below it.
 h(t) = (h0^{-1/2} + E√d0 t/(ζl))^{-2}, for a range of the mechanics ``tolerance``; (b) a
 growing colony (built-in ``agents-line``, 75 cells in 50 × 100 µm, grown to t0 with the default
 ``tolerance``) stepped on from the same state and seed with ``tolerance`` = 4e-3 … 2.5e-4
-against a tight-tolerance reference (costs in force evaluations): the positional difference of cells matched by id (the runs divide
-the same cells at the same steps as long as the ids match, which is checked) after a short horizon.
+against a tight-tolerance reference (costs in force evaluations): the positional difference of
+cells matched by id (the runs divide the same cells at the same steps as long as the ids match,
+which is checked) after a short horizon.
 
 For each part, the script prints the cheapest setting that reaches 1% and 0.1%.
 
@@ -357,7 +358,7 @@ def _colony_phase(phase: str, t0: float, plan: dict) -> list[dict]:
 
 
 def agent_colony(quick: bool = True) -> list[dict]:
-    """A colony stepped from one state with several mechanics ``tolerance``, against a fine-step one.
+    """A colony stepped from one state with several mechanics ``tolerance``, against a tight one.
 
     Two phases of built-in ``agents-line``: from the inoculum (randomly oriented, overlapping
     cells pushed apart: fast motion) and from a grown colony (slow growth-driven motion).

@@ -2,6 +2,7 @@
 the order of the tolerance, stability on the stiffness bound, torque-switch brackets."""
 
 import math
+from itertools import pairwise
 
 import numpy as np
 import pytest
@@ -19,9 +20,9 @@ from particles import (
     rkc_stages,
     velocities,
 )
-from particles.motion import RHO_MARGIN
 from particles.bench import dense_colony
 from particles.geometry import segment_closest_reference
+from particles.motion import RHO_MARGIN
 
 P = CellParams()
 
@@ -124,7 +125,7 @@ def test_halving_the_tolerance_reduces_the_error_by_the_order():
     step count is an integer (~50–80 here) and the controller's factor 0.8 err^{-1/3} lands
     each run at a different fraction of tol, so the ratio scatters by ~10%: within 12%."""
     errs = [hertz_pair(CellParams(tolerance=t), 0.004)[0] for t in (4e-6, 2e-6, 1e-6)]
-    for e1, e2 in zip(errs, errs[1:]):
+    for e1, e2 in pairwise(errs):
         assert e1 / e2 == pytest.approx(2 ** (2 / 3), rel=0.12), errs
 
 
