@@ -136,6 +136,7 @@ RHO_MARGIN = 1.25
 #: largest number of stages of one step (round-off in the Chebyshev recurrence stays small)
 S_MAX = 200
 
+
 #: bounds of the step-size factor of the controller
 FAC_MIN, FAC_MAX, FAC_SAFE = 0.1, 10.0, 0.8
 
@@ -312,8 +313,49 @@ def _rebuild(S, perm, tmp, itmp, Lx, Ly, cutoff, d0, skin, pi, pj):
     return pi, pj, kept
 
 
+@numba.njit(cache=True, parallel=True)
+def _pair_forces_chunked(
+    x, y, ux, uy, half, ileff, pi, pj, npairs, Lx, Ly, d0, E, zeta, fx, fy, tau, lam, want_lam,
+    buf,
+):  # fmt: skip
+    """:func:`particles.forces._pair_forces` with the pairs cut into ``buf.shape[0]`` contiguous
+    chunks, each accumulated into its own buffer by one thread (``prange``), then summed per cell
+    in chunk order: the result depends on the number of chunks, never on the scheduling."""
+    nchunk = buf.shape[0]
+    n = fx.size
+    hm = np.zeros(nchunk)
+    ncs = np.zeros(nchunk, dtype=np.int64)
+    for c in numba.prange(nchunk):
+        a = c * npairs // nchunk
+        b = (c + 1) * npairs // nchunk
+        for k in range(4):
+            for i in range(n):
+                buf[c, k, i] = 0.0
+        h, m = _pair_forces(
+            x, y, ux, uy, half, ileff, pi[a:b], pj[a:b], b - a, Lx, Ly, d0, E, zeta, buf[c, 0],
+            buf[c, 1], buf[c, 2], buf[c, 3], want_lam,
+        )  # fmt: skip
+        hm[c] = h
+        ncs[c] = m
+    for i in numba.prange(n):
+        sx = 0.0
+        sy = 0.0
+        st = 0.0
+        sl = 0.0
+        for c in range(nchunk):
+            sx += buf[c, 0, i]
+            sy += buf[c, 1, i]
+            st += buf[c, 2, i]
+            sl += buf[c, 3, i]
+        fx[i] = sx
+        fy[i] = sy
+        tau[i] = st
+        lam[i] = sl
+    return hm.max(), ncs.sum()
+
+
 @numba.njit(cache=True)
-def _evaluate(S, pi, pj, npairs, Lx, Ly, d0, E, zeta, want_lam, act, n_act, idle, n_idle):
+def _evaluate(S, pi, pj, npairs, Lx, Ly, d0, E, zeta, want_lam, act, n_act, idle, n_idle, buf):
     """Velocities at the positions in the work array into rows FX, FY, TAU (and the stiffness
     bound into LAM); held cells get zeros. Returns ``(max overlap, contacts, max Λ)``."""
     fx = S[_FX]
@@ -326,10 +368,16 @@ def _evaluate(S, pi, pj, npairs, Lx, Ly, d0, E, zeta, want_lam, act, n_act, idle
         fy[i] = 0.0
         tau[i] = 0.0
         lam[i] = 0.0
-    hmax, nc = _pair_forces(
-        S[_WX], S[_WY], S[_UX], S[_UY], S[_HALF], S[_ILEFF], pi, pj, npairs, Lx, Ly, d0, E,
-        zeta, fx, fy, tau, lam, want_lam,
-    )  # fmt: skip
+    if buf.shape[0] > 1:
+        hmax, nc = _pair_forces_chunked(
+            S[_WX], S[_WY], S[_UX], S[_UY], S[_HALF], S[_ILEFF], pi, pj, npairs, Lx, Ly, d0, E,
+            zeta, fx, fy, tau, lam, want_lam, buf,
+        )  # fmt: skip
+    else:
+        hmax, nc = _pair_forces(
+            S[_WX], S[_WY], S[_UX], S[_UY], S[_HALF], S[_ILEFF], pi, pj, npairs, Lx, Ly, d0, E,
+            zeta, fx, fy, tau, lam, want_lam,
+        )  # fmt: skip
     izeta = 1.0 / zeta
     lammax = 0.0
     for q in range(n_idle):
@@ -391,7 +439,7 @@ def _moving(held, act, idle):
 @numba.njit(cache=True)
 def _relax_kernel(
     x, y, theta, length, held, n, Lx, Ly, d0, E, zeta, tol, max_move, skin, t_span, max_steps,
-    dt0,
+    dt0, nchunk,
 ):  # fmt: skip
     """Integrate the overdamped mechanics of cells ``0..n-1`` in place (module docstring).
 
@@ -408,6 +456,7 @@ def _relax_kernel(
     tmp = np.empty(n)
     itmp = np.empty(n, dtype=np.int64)
     coef = np.zeros((4, S_MAX + 1))
+    buf = np.zeros((nchunk if nchunk > 1 else 0, 4, n))  # per-thread force buffers
     lmax = 0.0
     for i in range(n):
         S[_HELD, i] = held[i]
@@ -432,7 +481,7 @@ def _relax_kernel(
     idle = np.empty(n, dtype=np.int64)
     n_act, n_idle = _moving(S[_HELD], act, idle)
     hmax, nc, rho = _evaluate(S, pi, pj, npairs, Lx, Ly, d0, E, zeta, True, act, n_act, idle,
-                              n_idle)  # fmt: skip
+                              n_idle, buf)  # fmt: skip
     n_evals = 1
     for i in range(n):
         S[_X0, i] = S[_WX, i]
@@ -554,7 +603,8 @@ def _relax_kernel(
             ok = False
         j = 2
         while ok and j <= s:
-            _evaluate(S, pi, pj, npairs, Lx, Ly, d0, E, zeta, False, act, n_act, idle, n_idle)
+            _evaluate(S, pi, pj, npairs, Lx, Ly, d0, E, zeta, False, act, n_act, idle, n_idle,
+                      buf)  # fmt: skip
             n_evals += 1
             mu = coef[0, j]
             nu = coef[1, j]
@@ -609,7 +659,7 @@ def _relax_kernel(
             continue
         # ---- F(Y_s) (with the stiffness bound) and the error estimate
         hs, ncs, rhos = _evaluate(S, pi, pj, npairs, Lx, Ly, d0, E, zeta, True, act, n_act,
-                                  idle, n_idle)  # fmt: skip
+                                  idle, n_idle, buf)  # fmt: skip
         n_evals += 1
         n_steps += 1
         if s > s_most:
@@ -766,6 +816,7 @@ def relax(
     max_steps: int | None = None,
     held: np.ndarray | None = None,
     dt0: float | None = None,
+    threads: int | None = None,
 ) -> tuple[CellState, RelaxInfo]:
     """Integrate the overdamped mechanics over ``t_span`` hours by error-controlled RKC2 steps.
 
@@ -789,6 +840,12 @@ def relax(
     dt0 : float, optional
         First step to try (h), e.g. ``info.dt_next`` of the previous call. Default: one that
         moves no cell more than ``tolerance d0``.
+    threads : int, optional
+        Chunks of the contact loop, run in parallel on numba's threads with one force buffer
+        each and summed in chunk order: the same input and chunk count give the same result bit
+        for bit. Default 1 (serial): on a machine shared with other jobs the two barriers per
+        force evaluation wait for descheduled threads and two threads were several times
+        slower than one (README, Performance).
 
     Returns
     -------
@@ -808,9 +865,18 @@ def relax(
     out = _relax_kernel(
         state._x, state._y, state._theta, state._length, hold, n, box.Lx, box.Ly, params.d0,
         params.E, params.zeta, params.tolerance, params.max_move, skin, float(t_span), ms,
-        _check_dt0(dt0),
+        _check_dt0(dt0), _chunks(threads, n),
     )  # fmt: skip
     return state, _info(out)
+
+
+def _chunks(threads, n: int) -> int:
+    """Chunks of the pair loop: ``threads`` (default 1, serial; README, Performance)."""
+    if threads is None:
+        return 1
+    if not (isinstance(threads, int) and threads >= 1):
+        raise ValueError(f"threads must be an int >= 1, got {threads!r}")
+    return threads
 
 
 def _check_dt0(dt0) -> float:

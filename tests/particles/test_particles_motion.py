@@ -320,3 +320,19 @@ def test_held_cells_push_but_do_not_move():
     assert ia.n_steps == ib.n_steps
     with pytest.raises(ValueError, match="held must be a boolean array"):
         relax(st.copy(), P, box, 1e-3, held=np.array([0, 1, 1]))
+
+
+def test_parallel_contact_loop_is_deterministic_and_matches_serial():
+    """The contact loop cut into chunks (one force buffer per thread, summed in chunk order):
+    the same chunk count gives the same colony bit for bit, and any count the serial one to
+    round-off (the sums are only reordered)."""
+    st, box = dense_colony(500, P, squeeze=0.05, fill=1.0, seed=6)
+    runs = [relax(st.copy(), P, box, 2e-3, threads=k) for k in (1, 2, 2, 3)]
+    (s1, i1), (s2, i2), (s2b, _), (s3, i3) = runs
+    assert s2.equals(s2b)
+    assert i1.n_evals == i2.n_evals == i3.n_evals
+    for other in (s2, s3):
+        for k in ("x", "y", "theta"):
+            np.testing.assert_allclose(getattr(other, k), getattr(s1, k), rtol=0, atol=1e-9)
+    with pytest.raises(ValueError, match="threads must be"):
+        relax(st.copy(), P, box, 1e-3, threads=0)
