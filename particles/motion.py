@@ -51,9 +51,9 @@ Why the RMS and not the largest ``e_i``: the contact forces are discontinuous wh
 points of two nearly parallel rods jump from one end of their overlap to the other, and in a
 dense colony some cell crosses such a switch in almost every step, with an error of first order
 in dt. With the largest ``e_i`` those crossings set every step: on a 4795-cell agents-paper
-colony a coupling step took over 20 times the force evaluations of the RMS at the same
-tolerance, for a colony that differed from a tight reference by less than 0.01 d0 either way
-(README, Performance). With the default ``tolerance`` the relative error of a relaxing Hertz pair
+colony a coupling step took about 40 times the force evaluations of the RMS at the same
+tolerance; with the RMS the colony after the step is within 0.02 d0 of a tight reference
+everywhere (README, Performance). With the default ``tolerance`` the relative error of a relaxing Hertz pair
 stays within 2% (tested); the global error falls like ``tolerance^{2/3}``.
 
 What was measured in choosing the scheme (README, Performance): in grown colonies the steps of
