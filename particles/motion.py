@@ -38,32 +38,45 @@ would not beat RKC2 in force-like passes over the pairs. The step is therefore R
   ``D_j = μ_j D_{j-1} + ν_j D_{j-2} + μ̃_j dt (F(Y_{j-1}) - a_{j-1} F_0)`` (``F`` the velocities,
   coefficients from the Chebyshev polynomials, :func:`rkc_coefficients`);
 * **error estimate** ``e = (4/5)(Y_0 - Y_s) + (2/5) dt (F_0 + F(Y_s))`` (third order local
-  error of the second order solution), per cell the position error ``|e_r| + (l/2 + r0)|e_θ|``
-  (µm; centre plus cap tip by rotation), and the step is accepted when
-  ``max_i |e_i| <= tolerance d0``. ``F(Y_s)`` is the next step's ``F_0`` (first same as last),
-  so an accepted step costs s evaluations;
+  error of the second order solution), per cell the position error ``e_i = |e_r| + (l/2 +
+  r0)|e_θ|`` (µm; centre plus cap tip by rotation), and the step is accepted when the RMS of
+  ``e_i`` over the moving cells is at most ``tolerance d0`` (the weighted RMS norm of rkc.f and
+  SUNDIALS). ``F(Y_s)`` is the next step's ``F_0`` (first same as last), so an accepted step
+  costs s evaluations;
 * **step control** ``dt_new = dt min(10, max(0.1, 0.8 err^{-1/3}))`` (no growth after a
   rejection), capped so that no centre and no uncapped cap tip moves more than ``max_move d0``
   at the rate ``F_0`` in a step, and by ``S_MAX`` stages.
 
-With the default ``tolerance`` the relative error of a relaxing Hertz pair stays within 2%
-(tested), and the number of force evaluations in a grown colony is set by accuracy, not by the
-stiffness (README, Performance).
+Why the RMS and not the largest ``e_i``: the contact forces are discontinuous where the closest
+points of two nearly parallel rods jump from one end of their overlap to the other, and in a
+dense colony some cell crosses such a switch in almost every step, with an error of first order
+in dt. With the largest ``e_i`` those crossings set every step: on a 4795-cell agents-paper
+colony a coupling step took about 40 times the force evaluations of the RMS at the same
+tolerance; with the RMS the colony after the step is within 0.02 d0 of a tight reference
+everywhere (README, Performance). With the default ``tolerance`` the relative error of a relaxing Hertz pair
+stays within 2% (tested); the global error falls like ``tolerance^{2/3}``.
 
-Torque chatter
---------------
-The force acts at the closest points of the two axes, and for two nearly parallel rods the
-closest point jumps from one end of the overlap to the other as their relative angle passes
-zero: the torque is discontinuous there (e.g. a short daughter cell pressed between two
-neighbours). An error-controlled step would shrink until the chatter across the switching
-orientation is below the tolerance. Each cell therefore brackets its switching points: when its
-ω at the start of a step has the opposite sign of its ω at the start of the previous step, its
-rotation in the step is capped at half of its last rotation (and the cap halves again at every
-further flip); without a flip the cap grows by ``CAP_GROWTH`` = 1.2 per step and is dropped once
-the cap tip it allows exceeds ``max_move d0``. The cap holds at every stage (a capped cell's
-stage orientations stay within ``θ_0 ± cap``), and a capped cell's rotation does not enter the
-error estimate or the step bound. The cell thus converges onto the switching orientation (the
-Filippov sliding solution of the discontinuous dynamics) instead of oscillating around it.
+What was measured in choosing the scheme (README, Performance): in grown colonies the steps of
+this integrator are set by the error control, not by the stiffness (a few stages per step), so
+the stabilised step removes the stiffness bound that set 98% of the explicit Euler sub-steps;
+but the force switches of the closest-point contact law, not the stiffness, then set the work
+per coupling step, which stays close to Euler's at equal accuracy.
+
+Torque and force chatter
+------------------------
+For two nearly parallel rods the torque (and, less, the force) of their contact is
+discontinuous where the closest points switch: a short daughter pressed between two neighbours
+chatters across the switching orientation. Each cell brackets its switching points: when its ω
+at a stage or at the end of a step has the opposite sign of its ω at the start (for the force:
+a negative dot product of the velocities), a switching point lies within the orientations
+(positions) its stages visited. The error of such a cell in that step is at most that bracket
+(its estimate is replaced by the bracket when that is smaller), and from the next step on its
+rotation (displacement) per step is capped at half the bracket, halved again at every further
+reversal; without one the cap grows by ``CAP_GROWTH`` = 1.2 per step and is dropped once it
+allows ``max_move d0``. The cap holds at every stage, a capped cell's motion does not enter the
+error estimate or the ``max_move`` bound, and a cap never falls below ``CAP_FLOOR`` × the
+tolerance. The cell thus converges onto the switching orientation (the Filippov sliding
+solution of the discontinuous dynamics) instead of oscillating around it.
 
 Neighbour list
 --------------
@@ -122,6 +135,7 @@ RHO_MARGIN = 1.25
 
 #: largest number of stages of one step (round-off in the Chebyshev recurrence stays small)
 S_MAX = 200
+
 
 #: bounds of the step-size factor of the controller
 FAC_MIN, FAC_MAX, FAC_SAFE = 0.1, 10.0, 0.8
@@ -299,8 +313,49 @@ def _rebuild(S, perm, tmp, itmp, Lx, Ly, cutoff, d0, skin, pi, pj):
     return pi, pj, kept
 
 
+@numba.njit(cache=True, parallel=True)
+def _pair_forces_chunked(
+    x, y, ux, uy, half, ileff, pi, pj, npairs, Lx, Ly, d0, E, zeta, fx, fy, tau, lam, want_lam,
+    buf,
+):  # fmt: skip
+    """:func:`particles.forces._pair_forces` with the pairs cut into ``buf.shape[0]`` contiguous
+    chunks, each accumulated into its own buffer by one thread (``prange``), then summed per cell
+    in chunk order: the result depends on the number of chunks, never on the scheduling."""
+    nchunk = buf.shape[0]
+    n = fx.size
+    hm = np.zeros(nchunk)
+    ncs = np.zeros(nchunk, dtype=np.int64)
+    for c in numba.prange(nchunk):
+        a = c * npairs // nchunk
+        b = (c + 1) * npairs // nchunk
+        for k in range(4):
+            for i in range(n):
+                buf[c, k, i] = 0.0
+        h, m = _pair_forces(
+            x, y, ux, uy, half, ileff, pi[a:b], pj[a:b], b - a, Lx, Ly, d0, E, zeta, buf[c, 0],
+            buf[c, 1], buf[c, 2], buf[c, 3], want_lam,
+        )  # fmt: skip
+        hm[c] = h
+        ncs[c] = m
+    for i in numba.prange(n):
+        sx = 0.0
+        sy = 0.0
+        st = 0.0
+        sl = 0.0
+        for c in range(nchunk):
+            sx += buf[c, 0, i]
+            sy += buf[c, 1, i]
+            st += buf[c, 2, i]
+            sl += buf[c, 3, i]
+        fx[i] = sx
+        fy[i] = sy
+        tau[i] = st
+        lam[i] = sl
+    return hm.max(), ncs.sum()
+
+
 @numba.njit(cache=True)
-def _evaluate(S, pi, pj, npairs, Lx, Ly, d0, E, zeta, want_lam, act, n_act, idle, n_idle):
+def _evaluate(S, pi, pj, npairs, Lx, Ly, d0, E, zeta, want_lam, act, n_act, idle, n_idle, buf):
     """Velocities at the positions in the work array into rows FX, FY, TAU (and the stiffness
     bound into LAM); held cells get zeros. Returns ``(max overlap, contacts, max Λ)``."""
     fx = S[_FX]
@@ -313,10 +368,16 @@ def _evaluate(S, pi, pj, npairs, Lx, Ly, d0, E, zeta, want_lam, act, n_act, idle
         fy[i] = 0.0
         tau[i] = 0.0
         lam[i] = 0.0
-    hmax, nc = _pair_forces(
-        S[_WX], S[_WY], S[_UX], S[_UY], S[_HALF], S[_ILEFF], pi, pj, npairs, Lx, Ly, d0, E,
-        zeta, fx, fy, tau, lam, want_lam,
-    )  # fmt: skip
+    if buf.shape[0] > 1:
+        hmax, nc = _pair_forces_chunked(
+            S[_WX], S[_WY], S[_UX], S[_UY], S[_HALF], S[_ILEFF], pi, pj, npairs, Lx, Ly, d0, E,
+            zeta, fx, fy, tau, lam, want_lam, buf,
+        )  # fmt: skip
+    else:
+        hmax, nc = _pair_forces(
+            S[_WX], S[_WY], S[_UX], S[_UY], S[_HALF], S[_ILEFF], pi, pj, npairs, Lx, Ly, d0, E,
+            zeta, fx, fy, tau, lam, want_lam,
+        )  # fmt: skip
     izeta = 1.0 / zeta
     lammax = 0.0
     for q in range(n_idle):
@@ -378,7 +439,7 @@ def _moving(held, act, idle):
 @numba.njit(cache=True)
 def _relax_kernel(
     x, y, theta, length, held, n, Lx, Ly, d0, E, zeta, tol, max_move, skin, t_span, max_steps,
-    dt0,
+    dt0, nchunk,
 ):  # fmt: skip
     """Integrate the overdamped mechanics of cells ``0..n-1`` in place (module docstring).
 
@@ -395,6 +456,7 @@ def _relax_kernel(
     tmp = np.empty(n)
     itmp = np.empty(n, dtype=np.int64)
     coef = np.zeros((4, S_MAX + 1))
+    buf = np.zeros((nchunk if nchunk > 1 else 0, 4, n))  # per-thread force buffers
     lmax = 0.0
     for i in range(n):
         S[_HELD, i] = held[i]
@@ -419,7 +481,7 @@ def _relax_kernel(
     idle = np.empty(n, dtype=np.int64)
     n_act, n_idle = _moving(S[_HELD], act, idle)
     hmax, nc, rho = _evaluate(S, pi, pj, npairs, Lx, Ly, d0, E, zeta, True, act, n_act, idle,
-                              n_idle)  # fmt: skip
+                              n_idle, buf)  # fmt: skip
     n_evals = 1
     for i in range(n):
         S[_X0, i] = S[_WX, i]
@@ -541,7 +603,8 @@ def _relax_kernel(
             ok = False
         j = 2
         while ok and j <= s:
-            _evaluate(S, pi, pj, npairs, Lx, Ly, d0, E, zeta, False, act, n_act, idle, n_idle)
+            _evaluate(S, pi, pj, npairs, Lx, Ly, d0, E, zeta, False, act, n_act, idle, n_idle,
+                      buf)  # fmt: skip
             n_evals += 1
             mu = coef[0, j]
             nu = coef[1, j]
@@ -596,7 +659,7 @@ def _relax_kernel(
             continue
         # ---- F(Y_s) (with the stiffness bound) and the error estimate
         hs, ncs, rhos = _evaluate(S, pi, pj, npairs, Lx, Ly, d0, E, zeta, True, act, n_act,
-                                  idle, n_idle)  # fmt: skip
+                                  idle, n_idle, buf)  # fmt: skip
         n_evals += 1
         n_steps += 1
         if s > s_most:
@@ -628,7 +691,9 @@ def _relax_kernel(
             err = np.sqrt(err / n_act)
         err /= etol
         if err <= 1.0:
-            fac = FAC_MAX if err == 0.0 else min(FAC_MAX, max(FAC_MIN, FAC_SAFE * err ** (-1.0 / 3.0)))
+            fac = FAC_MAX
+            if err > 0.0:
+                fac = min(FAC_MAX, max(FAC_MIN, FAC_SAFE * err ** (-1.0 / 3.0)))
             if rejected:
                 fac = min(fac, 1.0)
             hn = dt * fac
@@ -751,6 +816,7 @@ def relax(
     max_steps: int | None = None,
     held: np.ndarray | None = None,
     dt0: float | None = None,
+    threads: int | None = None,
 ) -> tuple[CellState, RelaxInfo]:
     """Integrate the overdamped mechanics over ``t_span`` hours by error-controlled RKC2 steps.
 
@@ -774,6 +840,12 @@ def relax(
     dt0 : float, optional
         First step to try (h), e.g. ``info.dt_next`` of the previous call. Default: one that
         moves no cell more than ``tolerance d0``.
+    threads : int, optional
+        Chunks of the contact loop, run in parallel on numba's threads with one force buffer
+        each and summed in chunk order: the same input and chunk count give the same result bit
+        for bit. Default 1 (serial): on a machine shared with other jobs the two barriers per
+        force evaluation wait for descheduled threads and two threads were several times
+        slower than one (README, Performance).
 
     Returns
     -------
@@ -793,9 +865,18 @@ def relax(
     out = _relax_kernel(
         state._x, state._y, state._theta, state._length, hold, n, box.Lx, box.Ly, params.d0,
         params.E, params.zeta, params.tolerance, params.max_move, skin, float(t_span), ms,
-        _check_dt0(dt0),
+        _check_dt0(dt0), _chunks(threads, n),
     )  # fmt: skip
     return state, _info(out)
+
+
+def _chunks(threads, n: int) -> int:
+    """Chunks of the pair loop: ``threads`` (default 1, serial; README, Performance)."""
+    if threads is None:
+        return 1
+    if not (isinstance(threads, int) and threads >= 1):
+        raise ValueError(f"threads must be an int >= 1, got {threads!r}")
+    return threads
 
 
 def _check_dt0(dt0) -> float:

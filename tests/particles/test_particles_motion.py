@@ -2,6 +2,7 @@
 the order of the tolerance, stability on the stiffness bound, torque-switch brackets."""
 
 import math
+from itertools import pairwise
 
 import numpy as np
 import pytest
@@ -19,9 +20,9 @@ from particles import (
     rkc_stages,
     velocities,
 )
-from particles.motion import RHO_MARGIN
 from particles.bench import dense_colony
 from particles.geometry import segment_closest_reference
+from particles.motion import RHO_MARGIN
 
 P = CellParams()
 
@@ -124,7 +125,7 @@ def test_halving_the_tolerance_reduces_the_error_by_the_order():
     step count is an integer (~50–80 here) and the controller's factor 0.8 err^{-1/3} lands
     each run at a different fraction of tol, so the ratio scatters by ~10%: within 12%."""
     errs = [hertz_pair(CellParams(tolerance=t), 0.004)[0] for t in (4e-6, 2e-6, 1e-6)]
-    for e1, e2 in zip(errs, errs[1:]):
+    for e1, e2 in pairwise(errs):
         assert e1 / e2 == pytest.approx(2 ** (2 / 3), rel=0.12), errs
 
 
@@ -319,3 +320,19 @@ def test_held_cells_push_but_do_not_move():
     assert ia.n_steps == ib.n_steps
     with pytest.raises(ValueError, match="held must be a boolean array"):
         relax(st.copy(), P, box, 1e-3, held=np.array([0, 1, 1]))
+
+
+def test_parallel_contact_loop_is_deterministic_and_matches_serial():
+    """The contact loop cut into chunks (one force buffer per thread, summed in chunk order):
+    the same chunk count gives the same colony bit for bit, and any count the serial one to
+    round-off (the sums are only reordered)."""
+    st, box = dense_colony(500, P, squeeze=0.05, fill=1.0, seed=6)
+    runs = [relax(st.copy(), P, box, 2e-3, threads=k) for k in (1, 2, 2, 3)]
+    (s1, i1), (s2, i2), (s2b, _), (s3, i3) = runs
+    assert s2.equals(s2b)
+    assert i1.n_evals == i2.n_evals == i3.n_evals
+    for other in (s2, s3):
+        for k in ("x", "y", "theta"):
+            np.testing.assert_allclose(getattr(other, k), getattr(s1, k), rtol=0, atol=1e-9)
+    with pytest.raises(ValueError, match="threads must be"):
+        relax(st.copy(), P, box, 1e-3, threads=0)
