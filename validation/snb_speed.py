@@ -111,7 +111,8 @@ def members(seeds: int | None = None) -> list[tuple[str, float, int, int]]:
         ss = member_seeds(1, n)
         out += [(series, C0, e, ss[e]) for e in range(n) for C0 in c0s]
     order = {s: i for i, s in enumerate(SERIES)}
-    return sorted(out, key=lambda m: (m[2], order[m[0]]))  # ensemble index first: pass by pass
+    # pass by pass (ensemble index), cheapest C0 first, the three series of a C0 together
+    return sorted(out, key=lambda m: (m[2], -m[1], order[m[0]]))
 
 
 def folder(runs: Path, series: str, C0: float, e: int) -> Path:
