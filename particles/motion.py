@@ -53,8 +53,8 @@ dense colony some cell crosses such a switch in almost every step, with an error
 in dt. With the largest ``e_i`` those crossings set every step: on a 4795-cell agents-paper
 colony a coupling step took about 40 times the force evaluations of the RMS at the same
 tolerance; with the RMS the colony after the step is within 0.02 d0 of a tight reference
-everywhere (README, Performance). With the default ``tolerance`` the relative error of a relaxing Hertz pair
-stays within 2% (tested); the global error falls like ``tolerance^{2/3}``.
+everywhere (README, Performance). With the default ``tolerance`` the relative error of a
+relaxing Hertz pair stays within 2% (tested); the global error falls like ``tolerance^{2/3}``.
 
 What was measured in choosing the scheme (README, Performance): in grown colonies the steps of
 this integrator are set by the error control, not by the stiffness (a few stages per step), so

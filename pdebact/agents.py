@@ -199,9 +199,7 @@ class AgentModel:
         return self.params.area(self.cells.length)
 
     def solver_stats(self) -> dict[str, Any]:
-        stats = {
-            "mechanics": {"substeps": self.mechanics_substeps, "evals": self.mechanics_evals}
-        }
+        stats = {"mechanics": {"substeps": self.mechanics_substeps, "evals": self.mechanics_evals}}
         if self.nutrient is not None:
             fix = self.fixup.as_dict().get("c", {})
             stats["c"] = {**self.nutrient.stats.as_dict(), "fixup": fix}

@@ -268,8 +268,6 @@ def test_restart_continues_bit_for_bit_and_old_checkpoints_load():
     assert np.hypot(dx, dy).max() < 0.05  # only the first step of the call after restart differs
 
 
-
-
 @pytest.mark.slow
 def test_colony_statistics_at_the_default_tolerance_equal_the_tight_ones():
     """Issue #17: an ensemble of small colonies (line inoculum of overlapping rods, fast

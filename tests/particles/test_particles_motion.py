@@ -138,8 +138,12 @@ def test_rkc_polynomial_is_second_order_and_stable_on_the_stiffness_bound():
         c = rkc_coefficients(s)
         y2, y1 = 1.0, 1.0 + c[2, 1] * z
         for j in range(2, s + 1):
-            y2, y1 = y1, (1 - c[0, j] - c[1, j]) + c[0, j] * y1 + c[1, j] * y2 + c[2, j] * z * (
-                y1 - c[3, j]
+            y2, y1 = (
+                y1,
+                (1 - c[0, j] - c[1, j])
+                + c[0, j] * y1
+                + c[1, j] * y2
+                + c[2, j] * z * (y1 - c[3, j]),
             )
         return y1
 
