@@ -19,7 +19,7 @@ __all__ = ["CellParams"]
 
 @dataclass(frozen=True)
 class CellParams:
-    """Parameters of the rod-shaped cells (DESIGN §2.3, paper Table I).
+    """Parameters of the rod-shaped cells (the paper's Table I).
 
     Parameters
     ----------

@@ -1,4 +1,4 @@
-r"""Measurements of an agent colony (DESIGN §2.3, §4), as the paper defines them.
+r"""Measurements of an agent colony, as the paper defines them.
 
 - ``n_cells``: number of cells N;
 - ``covered_area`` :math:`A_C`: area of the union of the cell shapes, rasterised with pixels of

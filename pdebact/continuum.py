@@ -4,7 +4,7 @@ Fields: bacteria :math:`\rho_B`, nutrient c, total :math:`\rho = \rho_B + c`. Th
 assembled from the scene's effects (`pdebact.effects`) into a `ContinuumSpec`; a term exists only
 if its effect is in the scene.
 
-One step of length :math:`\Delta t` (operator splitting, DESIGN §2.2), in this order:
+One step of length :math:`\Delta t` (operator splitting), in this order:
 
 1. **noise** (only with the ``noise`` effect): the exact Dornic step of
    :math:`du/dt = \sigma\sqrt{u(1-u)}\,\eta` for :math:`u = \rho_B/\rho`, with :math:`\rho` fixed

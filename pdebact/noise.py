@@ -3,7 +3,7 @@ r"""Exact integration of square-root (demographic) noise: the Dornic step.
 The stochastic models sNB and sNBNL carry a multiplicative noise :math:`\mu\sqrt{\rho_B c}\,\eta`
 that moves mass between the nutrient :math:`c` and the bacteria :math:`\rho_B`, leaving the total
 :math:`\rho = \rho_B + c` unchanged. With the bacterial fraction :math:`u = \rho_B/\rho` the local
-noise equation (DESIGN §2.2, step 1) is the Itô equation
+noise equation (step 1 of the continuum model's step, `pdebact.continuum`) is the Itô equation
 
 .. math:: \frac{du}{dt} = \sigma \sqrt{u (1 - u)}\, \eta(t), \qquad
           \langle \eta(t)\eta(t')\rangle = \delta(t - t').
@@ -342,7 +342,7 @@ def demographic_step(
     rng: SeedLike,
     out: tuple[np.ndarray, np.ndarray] | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
-    r"""The model's noise step (DESIGN §2.2 step 1): exchange bacteria and nutrient at fixed total.
+    r"""The model's noise step (step 1 of `pdebact.continuum`): exchange bacteria and nutrient at fixed total.
 
     With :math:`\rho = \rho_B + c` and :math:`u = \rho_B/\rho` the step integrates, at fixed
     :math:`\rho`, the Itô equation

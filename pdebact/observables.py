@@ -1,6 +1,6 @@
 r"""Measurements of a continuum state: pure functions of the fields, plus the row sampler.
 
-Definitions (DESIGN §4):
+Definitions (the columns of ``observables.csv``):
 
 - ``front_position`` :math:`= L_x^{-1}\int \rho_B/\rho\; d\Omega` (the paper's colony size per unit
   width; with the colony below the front it is the mean front height);
