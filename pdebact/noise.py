@@ -342,7 +342,8 @@ def demographic_step(
     rng: SeedLike,
     out: tuple[np.ndarray, np.ndarray] | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
-    r"""The model's noise step (step 1 of `pdebact.continuum`): exchange bacteria and nutrient at fixed total.
+    r"""The model's noise step (`pdebact.continuum`, step 1): bacteria and nutrient exchanged at
+    fixed total.
 
     With :math:`\rho = \rho_B + c` and :math:`u = \rho_B/\rho` the step integrates, at fixed
     :math:`\rho`, the Itô equation

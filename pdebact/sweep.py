@@ -122,7 +122,8 @@ PLOT_PNG = "sweep.png"
 LOCK = ".sweep.lock"
 FORMAT = 1  # version of sweep.json
 
-#: environment of embedded worker processes: one thread each (on a 2-core machine, threads beyond the cores slow every worker down)
+#: environment of embedded worker processes: one thread each (on a 2-core machine, threads
+#: beyond the cores slow every worker down)
 WORKER_ENV = {
     "OPENBLAS_NUM_THREADS": "1",
     "OMP_NUM_THREADS": "1",
