@@ -538,13 +538,11 @@ def _check_window(domain: dict, initial: dict, solver: dict, effects: dict) -> N
         raise SceneError("domain.window", "needs effect 'growth' (a front to follow)")
     if solver["backend"] == "petsc":
         raise SceneError("domain.window", 'is not available with solver.backend = "petsc"')
-    noise = effects.get("noise")
-    if noise is not None and noise.get("generator", "sequential") != "keyed":
-        raise SceneError(
-            "effects.noise.generator",
-            'must be "keyed" with domain.window (draws keyed by the lab-frame cell, so the '
-            "window does not change the noise)",
-        )
+    _require_keyed_noise(
+        effects,
+        "with domain.window (draws keyed by the lab-frame cell, so the window does not change "
+        "the noise)",
+    )
     behind, ahead = window_defaults(effects, initial["C0"])
     if not math.isfinite(behind) or not math.isfinite(ahead):
         raise SceneError(
@@ -573,13 +571,18 @@ def _check_window(domain: dict, initial: dict, solver: dict, effects: dict) -> N
 def _check_petsc(effects: dict) -> None:
     """What ``solver.backend = "petsc"`` needs of the scene: noise keyed by cell id (whether
     petsc4py is there is asked when a run starts, `pdebact.solver_suite.request`)."""
+    _require_keyed_noise(
+        effects,
+        'with solver.backend = "petsc" (each rank draws its cells\' noise from streams keyed by '
+        "global cell id, so the run does not depend on the ranks)",
+    )
+
+
+def _require_keyed_noise(effects: dict, why: str) -> None:
+    """Refuse a noise effect whose generator is not "keyed"; ``why`` completes the message."""
     noise = effects.get("noise")
     if noise is not None and noise.get("generator", "sequential") != "keyed":
-        raise SceneError(
-            "effects.noise.generator",
-            'must be "keyed" with solver.backend = "petsc" (each rank draws its cells\' noise '
-            "from streams keyed by global cell id, so the run does not depend on the ranks)",
-        )
+        raise SceneError("effects.noise.generator", f'must be "keyed" {why}')
 
 
 def _check_agents(domain: dict, initial: dict, effects: dict, dt: float, given: Mapping) -> None:
