@@ -14,7 +14,7 @@ Each member runs to :math:`\gamma C_0 t = 300` with :math:`\gamma C_0\,\Delta t 
 is the slope of the lab-frame front position over the last third of the run. The window keeps
 :math:`2\min(\sqrt{D t_{end}}, D/(0.4 v^*))` of room ahead of the front for the nutrient's depleted
 layer (a noisy front runs at ≈ 0.4 v*, so its layer is longer than the mean field's), and
-``ROUGH`` for the front's own span, deepest fjord to highest tip.
+`rough_room` for the front's own span, deepest fjord to highest tip.
 
 Members are ordinary run folders under ``--runs`` (checkpointed: running the command again
 resumes what was interrupted and skips what is finished); the member seeds are those of
@@ -46,13 +46,20 @@ import numpy as np
 from .common import HERE, PAPER
 
 DATA = HERE / "data" / "snb_speed"
+FAILED = "failed.txt"  # in a member folder: why it stopped (the table counts it as missing)
 FIGURES = HERE / "figures"
 DX = 0.01
 LX = 5.0
 C0S = (16.0, 8.0, 4.0, 2.0, 1.0, 0.5, 0.25)  # cheapest first
-#: room in the window for the front's roughness: the span from its deepest fjord to its highest
-#: tip (measured: 0.45 at C0 = 16, t = 12.5, where σ_h ≈ 0.1 and still growing)
-ROUGH = 2.5
+
+
+def rough_room(C0: float) -> float:
+    """Room in the window for the front's span, deepest fjord to highest tip: 2.5 for C0 ≥ 1
+    (measured spans: 0.45 at C0 = 16, t = 12.5; 1.2 at C0 = 1, t = 300), growing like the
+    front's length scales, 1/√C0, below."""
+    return max(2.5, 1.5 / math.sqrt(C0) + 1.0)
+
+
 #: the series: name -> (noise, nutrient D, C0 values, seeds in pass 1)
 SERIES = {
     "snb": (True, PAPER["D"], C0S, 2),
@@ -89,7 +96,7 @@ def member_scene(series: str, C0: float, seed: int, dx: float = DX, Lx: float = 
     behind, _ = window_defaults(effects, C0)
     lam = theory.decay_rate(gamma, D_B, C0)
     ahead = 20.0 / lam + 2.0 * min(math.sqrt(D * t_end), D / (0.4 * v_star(C0)))
-    Ly = dx * math.ceil((behind + ROUGH + ahead) / dx)
+    Ly = dx * math.ceil((behind + rough_room(C0) + ahead) / dx)
     return pdebact.scene_from_dict({
         "scene": {"kind": "continuum", "t_end": t_end, "dt": dt, "seed": seed,
                   "description": f"{series} C0={C0:g}"},
@@ -128,16 +135,23 @@ def _run_member(args) -> tuple[str, float, str]:
     series, C0, e, seed, runs = args
     out = folder(Path(runs), series, C0, e)
     t0 = time.perf_counter()
+    failed = out / FAILED
     try:
         if (out / "run.json").is_file():
             return str(out), 0.0, "done before"
+        if failed.is_file():  # a deterministic failure: resuming would only repeat it
+            return str(out), 0.0, f"failed before: {failed.read_text().strip()}"
         if (out / "checkpoint.npz").is_file():
             pdebact.resume(out, progress=False)
             return str(out), time.perf_counter() - t0, "resumed"
         pdebact.run(member_scene(series, C0, seed), out=out, progress=False, overwrite=True)
         return str(out), time.perf_counter() - t0, "ran"
+    except pdebact.RunInterrupted as exc:
+        return str(out), time.perf_counter() - t0, f"interrupted: {exc}"
     except Exception as exc:  # noqa: BLE001 - recorded, the study goes on
-        return str(out), time.perf_counter() - t0, f"failed: {type(exc).__name__}: {exc}"
+        msg = f"{type(exc).__name__}: {exc}"
+        failed.write_text(msg + "\n")
+        return str(out), time.perf_counter() - t0, f"failed: {msg}"
 
 
 def run_all(runs: Path, workers: int, seeds: int | None) -> None:
@@ -164,9 +178,11 @@ def collect(runs: Path, data: Path = DATA) -> int:
     return n
 
 
-def speed_of(t: np.ndarray, x: np.ndarray) -> float:
-    """Slope of a least-squares line through the last third of the samples."""
-    k = t >= t[0] + (2.0 / 3.0) * (t[-1] - t[0])
+def speed_of(t: np.ndarray, x: np.ndarray, third: int = 3) -> float:
+    """Slope of a least-squares line through the ``third``-th third of the samples (3: the
+    last third, γC0·t ∈ [200, 300]; 2: the middle one, to show how far V still drifts)."""
+    span = t[-1] - t[0]
+    k = (t >= t[0] + (third - 1) * span / 3.0 - 1e-12) & (t <= t[0] + third * span / 3.0 + 1e-12)
     return float(np.polyfit(t[k], x[k], 1)[0])
 
 
@@ -178,22 +194,24 @@ def read_member(path: Path) -> dict[str, np.ndarray]:
 
 def table(data: Path = DATA) -> list[dict]:
     """One row per (series, C0): mean V, its standard error, V/v*, λ*·dx, member count."""
-    groups: dict[tuple[str, float], list[float]] = {}
+    groups: dict[tuple[str, float], list[tuple[float, float]]] = {}
     for p in sorted(data.glob("*_C0=*_e*.csv")):
         series, rest = p.stem.split("_C0=")
         C0 = float(rest.split("_e")[0])
         o = read_member(p)
-        groups.setdefault((series, C0), []).append(speed_of(o["t"], o["front_position"]))
+        t, x = o["t"], o["front_position"]
+        groups.setdefault((series, C0), []).append((speed_of(t, x), speed_of(t, x, third=2)))
     rows = []
     for (series, C0), vs in sorted(groups.items()):
-        v = np.array(vs)
+        v, vm = np.array(vs).T
         se = float(v.std(ddof=1) / math.sqrt(v.size)) if v.size > 1 else math.nan
         vs_ = v_star(C0)
         lam_dx = math.sqrt(PAPER["gamma"] * C0 / PAPER["D_B"]) * DX
         rows.append({
             "series": series, "C0": C0, "n": int(v.size), "V": float(v.mean()), "V_se": se,
             "v_star": vs_, "V_over_vstar": float(v.mean()) / vs_,
-            "V_over_vstar_se": se / vs_, "lambda_dx": lam_dx,
+            "V_over_vstar_se": se / vs_, "V_mid_over_vstar": float(vm.mean()) / vs_,
+            "lambda_dx": lam_dx,
         })  # fmt: skip
     return rows
 
@@ -250,7 +268,8 @@ def analyse(data: Path = DATA, figures: Path = FIGURES) -> list[dict]:
     plot(rows, data, figures / "snb_speed.png")
     for r in rows:
         print(f"{r['series']:4s} C0={r['C0']:<5g} n={r['n']} V={r['V']:.4g} ± {r['V_se']:.2g}  "
-              f"V/v*={r['V_over_vstar']:.3f}  λ*dx={r['lambda_dx']:.2f}")  # fmt: skip
+              f"V/v*={r['V_over_vstar']:.3f} (middle third {r['V_mid_over_vstar']:.3f})  "
+              f"λ*dx={r['lambda_dx']:.2f}")  # fmt: skip
     return rows
 
 
