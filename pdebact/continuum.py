@@ -52,7 +52,7 @@ from .guard import FixUpLog
 from .keyed_noise import keyed_demographic_step
 from .mpi import SerialComm, world
 from .noise import demographic_step, noise_sigma
-from .scene import Scene
+from .scene import Scene, window_sizes
 from .terms import Consumption, ContinuumSpec, Diffusion, Transfer
 from .window import Window
 
@@ -188,7 +188,8 @@ class ContinuumModel:
         self.steps = 0
         self.window: Window | None = None
         if d.window:
-            self.window = Window(d.nx, d.ny, self.grid.dy, d.window_behind, d.window_ahead, ini.C0)
+            behind, ahead = window_sizes(d, scene.effects, ini.C0)
+            self.window = Window(d.nx, d.ny, self.grid.dy, behind, ahead, ini.C0)
         self.noise_sigma: float | None = None
         if spec.noise is not None:
             self.noise_sigma = noise_sigma(spec.noise.mu, spec.noise.scaling, self.grid.cell_volume)

@@ -504,18 +504,21 @@ def _check_continuum(
 def window_defaults(effects: Mapping, C0: float) -> tuple[float, float]:
     r"""Default ``(window_behind, window_ahead)`` of a co-moving window (`pdebact.window`).
 
-    Behind the front the nutrient left over decays over :math:`\ell_c = \sqrt{D/(\gamma C_0)}`
-    (the colonised density is about :math:`C_0`) and the bacteria fraction reaches 1 within a
-    few :math:`1/\lambda^*`: keep :math:`3\ell_c + 10/\lambda^*` (the nutrient of a retired
-    cell is then :math:`\approx e^{-3} C_0`, which it converts to bacteria within a time
-    :math:`\sim 1/(\gamma C_0)`; a retired cell counts as colonised). Ahead, the leading edge
-    :math:`\rho_B \propto e^{-\lambda^* z}` is kept over :math:`20/\lambda^*`, and the
-    nutrient's depleted layer, of length :math:`D/v` for a front of speed v (or
-    :math:`\sqrt{Dt}` while it grows), over :math:`2D/v^*`. Rows enter at :math:`C_0` at the
-    front's speed, which is the inflow condition :math:`D c' = v(C_0 - c)` that the layer's
-    steady exponential profile obeys; but while the layer grows, a window top nearer than about
-    :math:`2\min(D/v, \sqrt{Dt})` depletes the nutrient ahead and slows the front. A front
-    slower than :math:`v^*` (noise) has a longer layer: give ``window_ahead`` for it.
+    Behind a front of speed v the nutrient left over decays over
+    :math:`2D/(\sqrt{v^2 + 4D\gamma C_0} - v)` (the colonised density is about :math:`C_0`),
+    which is :math:`\approx \ell_c = \sqrt{D/(\gamma C_0)}` for :math:`D \gg D_B` and
+    :math:`\approx 2.4\,\ell_c` at :math:`D = D_B`; the bacteria fraction reaches 1 within a
+    few :math:`1/\lambda^*`. Keep :math:`3\ell_c + 10/\lambda^*`: for :math:`D \gg D_B` the
+    nutrient of a retired cell is then :math:`\approx e^{-3} C_0`, and the 10/λ* term gives at
+    least five decay lengths when D is comparable to :math:`D_B` or smaller. A retired cell
+    counts as colonised; it converts what it holds within a time :math:`\sim 1/(\gamma C_0)`.
+    Ahead, the leading edge :math:`\rho_B \propto e^{-\lambda^* z}` is kept over
+    :math:`20/\lambda^*`, and the nutrient's depleted layer, of length :math:`D/v` for a front
+    of speed v (or :math:`\sqrt{Dt}` while it grows), over :math:`2D/v^*`. Rows enter at
+    :math:`C_0` at the front's speed, which is the inflow condition :math:`D c' = v(C_0 - c)`
+    that the layer's steady exponential profile obeys; but while the layer grows, a window top
+    nearer than about :math:`2\min(D/v, \sqrt{Dt})` depletes the nutrient ahead and slows the
+    front. A front slower than :math:`v^*` (noise) has a longer layer: give ``window_ahead``.
     """
     from .theory import decay_rate, pulled_front_speed
 
@@ -543,29 +546,35 @@ def _check_window(domain: dict, initial: dict, solver: dict, effects: dict) -> N
         "with domain.window (draws keyed by the lab-frame cell, so the window does not change "
         "the noise)",
     )
-    behind, ahead = window_defaults(effects, initial["C0"])
+    behind, ahead = window_sizes(domain, effects, initial["C0"])
     if not math.isfinite(behind) or not math.isfinite(ahead):
         raise SceneError(
             "domain.window", "needs effect 'bacteria_diffusion' and C0 > 0 (a front to follow)"
         )
-    if domain["window_behind"] is None:
-        domain["window_behind"] = behind
-    if domain["window_ahead"] is None:
-        domain["window_ahead"] = ahead
     dy = domain["Ly"] / domain["ny"]
-    room = domain["window_behind"] + domain["window_ahead"] + 2 * dy
-    if room >= domain["Ly"]:
+    if behind + ahead + 2 * dy >= domain["Ly"]:
         raise SceneError(
             "domain.Ly",
             f"a window must be taller than window_behind + window_ahead "
-            f"({domain['window_behind']:.4g} + {domain['window_ahead']:.4g}) and two rows",
+            f"({behind:.4g} + {ahead:.4g}) and two rows",
         )
-    if domain["Ly"] - initial["b"] < domain["window_ahead"] + dy:
+    if domain["Ly"] - initial["b"] < ahead + dy:
         raise SceneError(
             "initial.b",
-            f"the initial front lies within window_ahead = {domain['window_ahead']:.4g} of the "
-            "window's top",
+            f"the initial front lies within window_ahead = {ahead:.4g} of the window's top",
         )
+
+
+def window_sizes(domain: Mapping, effects: Mapping, C0: float) -> tuple[float, float]:
+    """``(window_behind, window_ahead)`` of a scene: the keys where given, else
+    `window_defaults` (computed anew for every scene, so that a sweep over C0 or a rate resizes
+    the window of each member)."""
+    behind, ahead = window_defaults(effects, C0)
+    if domain["window_behind"] is not None:
+        behind = domain["window_behind"]
+    if domain["window_ahead"] is not None:
+        ahead = domain["window_ahead"]
+    return behind, ahead
 
 
 def _check_petsc(effects: dict) -> None:

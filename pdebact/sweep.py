@@ -790,6 +790,7 @@ def _aggregate(
 
     obs_cols: list[str] | None = None
     sum_rows: list[list] = []
+    point_rows: list[tuple[list, np.ndarray, int, dict]] = []
     asym_rows: list[list] = []
     curves: list[tuple[dict, dict[str, Any], int, Scene]] = []
     for _p, group in sorted(by_point.items()):
@@ -818,8 +819,7 @@ def _aggregate(
             continue
         first = data[0][1]
         cols = [c for c in first if c != "t"]
-        if obs_cols is None:
-            obs_cols = cols
+        obs_cols = cols if obs_cols is None else obs_cols + [c for c in cols if c not in obs_cols]
         t = first["t"]
         for m, d in data[1:]:
             if d["t"].shape != t.shape or not np.array_equal(d["t"], t):
@@ -827,17 +827,21 @@ def _aggregate(
                     str(m.path / "observables.csv"),
                     "does not have the output times of the other members of its point",
                 )
-        stats = {}
-        for c in obs_cols:
-            stats[c] = _mean_se(np.stack([d[c] for _, d in data]))
-        for i, ti in enumerate(t):
-            row = [*(values[k] for k in keys), ti, n]
-            for c in obs_cols:
-                row += [stats[c][0][i], stats[c][1][i]]
-            sum_rows.append(row)
-        curves.append((values, {"t": t, **{c: stats[c] for c in obs_cols}}, n, group[0].scene))
+        stats = {c: _mean_se(np.stack([d[c] for _, d in data])) for c in cols}
+        point_rows.append(([*(values[k] for k in keys)], t, n, stats))
+        curves.append((values, {"t": t, **stats}, n, group[0].scene))
 
+    # the union of the points' columns (a point without one, e.g. a point of a windowed scene
+    # beside one without a window, has NaN there)
     obs_cols = obs_cols or []
+    for head, t, n, stats in point_rows:
+        nan = np.full(t.shape, math.nan)
+        for i, ti in enumerate(t):
+            row = [*head, ti, n]
+            for c in obs_cols:
+                mean, se = stats.get(c, (nan, nan))
+                row += [mean[i], se[i]]
+            sum_rows.append(row)
     sum_header = [*keys, "t", "n", *itertools.chain.from_iterable(
         (f"{c}_mean", f"{c}_se") for c in obs_cols)]  # fmt: skip
     asym_header = [*keys, "n", "asymptotic_speed_mean", "asymptotic_speed_se",

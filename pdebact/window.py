@@ -179,6 +179,8 @@ class Window:
             "y0": self.y0,
             "behind_rows": self.behind_rows,
             "ahead_rows": self.ahead_rows,
+            "behind": self.behind_rows * self.dy,
+            "ahead": self.ahead_rows * self.dy,
         }
 
     def state(self) -> np.ndarray:

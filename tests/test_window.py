@@ -100,14 +100,63 @@ def test_window_scene_refusals(overrides, key):
     assert "\n" not in str(exc.value)
 
 
-def test_window_defaults_are_in_the_resolved_scene():
+def test_window_defaults_follow_the_scene():
+    """Unset sizes are derived for each scene anew: a sweep over C0 resizes every member's
+    window (behind 3 √(D/γC0) + 10/λ*, ahead 20/λ* + 2 D/v*, λ* = √(γC0/D_B), v* = 2√(γD_B C0))."""
     _, win = _pair(noise=True)
-    d = win.domain
-    # behind 3 √(D/γC0) + 10/λ*, ahead 20/λ* + 2 D/v*, with λ* = √(γC0/D_B), v* = 2√(γ D_B C0)
-    lam, v = np.sqrt(1.0 / D_B), 2 * np.sqrt(D_B)
-    assert d.window_behind == pytest.approx(3 * np.sqrt(D) + 10 / lam)
-    assert d.window_ahead == pytest.approx(20 / lam + 2 * D / v)
-    assert "window_behind" in win.to_toml()
+    assert win.domain.window_behind is None and "window_behind" not in win.to_toml()
+    for C0 in (1.0, 0.25):
+        sc = win.replace(**{"initial.C0": C0, "domain.Ly": 6.0, "domain.ny": 300})
+        w = pdebact.build(sc).window
+        lam, v = np.sqrt(C0 / D_B), 2 * np.sqrt(D_B * C0)
+        assert w.behind_rows == np.ceil((3 * np.sqrt(D / C0) + 10 / lam) / w.dy - 1e-9)
+        assert w.ahead_rows == np.ceil((20 / lam + 2 * D / v) / w.dy - 1e-9)
+
+
+def test_a_shift_of_colonised_rows_changes_no_lab_observable():
+    """Rows with u = 1 exactly (c = 0) retire without changing front position, roughness or the
+    lab-frame mass (less the far-field rows added), to round-off."""
+    from pdebact.observables import ContinuumSampler
+
+    _, win = _pair(noise=True)
+    m = pdebact.build(win)
+    nx, ny = win.domain.nx, win.domain.ny
+    rng = np.random.default_rng(1)
+    j = np.repeat(np.arange(ny), nx)
+    rb = np.where(j < 80, 1.0 + rng.random(nx * ny), 0.0)
+    front = (j == 80) | (j == 81)
+    rb[front] = 0.3 * rng.random(front.sum())
+    cc = np.where(j < 80, 0.0, 1.0)
+    m.set_fields(rb, cc)
+    before = ContinuumSampler(window=True)(m)
+    assert m.window.update(m._rb, m._cc, t=0.0) == 80 - m.window.behind_rows
+    after = ContinuumSampler(window=True)(m)
+    vol = m.grid.cell_volume
+    assert after["front_position"] == pytest.approx(before["front_position"], abs=1e-13)
+    assert after["roughness"] == pytest.approx(before["roughness"], abs=1e-13)
+    assert after["mass_total"] - m.window.added_c * vol == pytest.approx(
+        before["mass_total"], rel=1e-14
+    )
+    assert after["window_y0"] == pytest.approx(m.window.offset * m.window.dy)
+
+
+def test_window_top_margin_is_exact():
+    nx, ny = 3, 20
+    w = Window(nx, ny, 0.1, behind=0.2, ahead=0.5, C0=1.0)  # 5 rows ahead
+    rb, c = np.zeros(nx * ny), np.ones(nx * ny)
+    rb[: 2 * nx] = 2.0
+    rb[(ny - w.ahead_rows - 1) * nx] = 2.0  # a colonised cell just below the margin: fine
+    assert w.update(rb.copy(), c.copy(), t=0.0) == 0
+    rb[(ny - w.ahead_rows) * nx] = 2.0  # one row higher: inside the margin
+    with pytest.raises(DivergenceError):
+        w.update(rb, c, t=0.0)
+
+
+def test_window_is_refused_with_the_partitioned_backend():
+    over = BASE | {"domain.Ly": 3.0, "domain.ny": 150, "domain.window": True}
+    with pytest.raises(SceneError) as exc:
+        pdebact.load_scene("snb-front", over | {"solver.backend": "petsc"})
+    assert exc.value.key == "domain.window"
 
 
 @pytest.mark.slow
