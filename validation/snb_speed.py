@@ -233,6 +233,7 @@ def plot(rows: list[dict], data: Path, path: Path) -> None:
     fig, (a, b) = plt.subplots(1, 2, figsize=(11, 4.2))
     marks = {"snb": ("s", "sNB, D = 0.1"), "nb": ("o", "NB (no noise), D = 0.1"),
              "ddb": ("^", "sNB, D = D_B")}  # fmt: skip
+    colour = {"snb": "C0", "nb": "C1", "ddb": "C2"}
     for series, (m, label) in marks.items():
         rs = [r for r in rows if r["series"] == series]
         if not rs:
@@ -240,7 +241,7 @@ def plot(rows: list[dict], data: Path, path: Path) -> None:
         c0 = np.array([r["C0"] for r in rs])
         v = np.array([r["V"] for r in rs]) / (2 * math.sqrt(PAPER["D_B"]))
         se = np.nan_to_num(np.array([r["V_se"] for r in rs])) / (2 * math.sqrt(PAPER["D_B"]))
-        a.errorbar(c0, v, yerr=se, fmt=m, label=label, capsize=2)
+        a.errorbar(c0, v, yerr=se, fmt=m, label=label, capsize=2, color=colour[series])
     c = np.geomspace(0.2, 20, 50)
     a.plot(c, np.sqrt(c), "k-", lw=0.8, label=r"mean field $\sqrt{C_0}$")
     unresolved = 1.0 / (DX**2 / PAPER["D_B"])  # λ*·dx = 1
@@ -251,7 +252,8 @@ def plot(rows: list[dict], data: Path, path: Path) -> None:
     for p in sorted(data.glob("*_C0=1_e00.csv")):
         o = read_member(p)
         series = p.stem.split("_C0=")[0]
-        b.plot(o["t"][1:], o["speed"][1:] / v_star(1.0), label=marks[series][1], lw=0.9)
+        b.plot(o["t"][1:], o["speed"][1:] / v_star(1.0), label=marks[series][1], lw=0.9,
+               color=colour[series])  # fmt: skip
     b.axhline(1.0, color="k", lw=0.8)
     b.set(xlabel="t", ylabel="V(t) / v*", title="C0 = 1, member 0", ylim=(0, 1.2))
     b.legend(fontsize=8)
