@@ -301,7 +301,8 @@ class Guard:
         self.reference = total
         Ly = model.box.Ly
         seam = seam_margin(l_max, model.params.d0)
-        if st.n and (st.y.min() < seam or st.y.max() > Ly - seam):
+        line = model.scene.initial.inoculum == "line"
+        if line and st.n and (st.y.min() < seam or st.y.max() > Ly - seam):
             raise DivergenceError(
                 f"the colony reached the box's periodic seam y = 0 = Ly at t = {t:.6g} (a cell "
                 f"centre within l_max + d0 = {seam:g} µm of it): past this its fronts would "

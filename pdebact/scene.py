@@ -624,13 +624,6 @@ def _check_agents(domain: dict, initial: dict, effects: dict, dt: float, given: 
                 )
             if ln < 0 or ("growth" in effects and ln > l_max):
                 raise SceneError(f"initial.cells[{i}]", f"length {ln} is not in [0, l_max]")
-            seam = seam_margin(l_max, d0)
-            if not seam <= y <= Ly - seam:
-                raise SceneError(
-                    f"initial.cells[{i}]",
-                    f"y = {y} lies within l_max + d0 = {seam:g} µm of the box's periodic seam "
-                    "y = 0 = Ly, where the colony's fronts cannot be told apart",
-                )
     else:
         if initial["cells"] is not None:
             raise SceneError(
@@ -654,8 +647,9 @@ def _check_agents(domain: dict, initial: dict, effects: dict, dt: float, given: 
 
 
 def seam_margin(l_max: float, d0: float) -> float:
-    """How close (µm) a cell centre may come to the periodic seam y = 0 = L_y of an agent box
-    before the upper and lower fronts of the colony can no longer be told apart."""
+    """How close (µm) a cell centre of a colony grown from a line may come to the periodic seam
+    y = 0 = L_y of its box before its upper and lower fronts can no longer be told apart.
+    (Cells given one by one may sit anywhere: their front is the caller's to interpret.)"""
     return l_max + d0
 
 

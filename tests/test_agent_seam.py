@@ -5,6 +5,7 @@ import pytest
 
 import pdebact
 from pdebact.errors import DivergenceError, SceneError
+from pdebact.guard import Guard
 from pdebact.scene import seam_margin
 
 SMALL = {
@@ -22,13 +23,6 @@ def test_seam_margin_is_a_cell_length_and_a_diameter():
     [
         ({"initial.y0": 4.5}, "initial.y0"),  # strip l_max = 3 wide: its bottom at 3.0 < 4
         ({"initial.y0": 11.6}, "initial.y0"),  # its top at 13.1 > 16 - 4
-        (
-            {
-                "initial.inoculum": "cells",
-                "initial.cells": [[10.0, 8.0, 0.0, 1.0], [10.0, 2.0, 0, 1.0]],
-            },
-            "initial.cells[1]",
-        ),
     ],
 )
 def test_an_inoculum_at_the_seam_is_refused(overrides, key):
@@ -39,6 +33,12 @@ def test_an_inoculum_at_the_seam_is_refused(overrides, key):
 
 
 @pytest.mark.slow
+def test_cells_given_one_by_one_may_sit_on_the_seam():
+    over = SMALL | {"initial.inoculum": "cells", "initial.cells": [[10.0, 0.0, 0.0, 1.0]]}
+    m = pdebact.build(pdebact.load_scene("agents-line", over))
+    Guard()(m, "agents")  # no refusal: the caller interprets such a colony's fronts
+
+
 def test_a_colony_that_reaches_the_seam_stops_before_it_is_measured(tmp_path):
     scene = pdebact.load_scene("agents-line", SMALL)  # the line at 8: 4 µm of room each way
     with pytest.raises(DivergenceError, match="periodic seam") as exc:

@@ -25,7 +25,7 @@ TOPICS = {
                        "'speed', 'speed_se', 'cpu_s', 'cg_iterations_per_solve', 'error', "
                        "'error_se', 'mf_error_estimate')} for r in res['snb']])\n"
                        "show(res['agents'])\n"
-                       "show([{k: r[k] for k in ('phase', 'max_move', 'horizon', 'n_cells', "
+                       "show([{k: r[k] for k in ('phase', 'tolerance', 'horizon', 'n_cells', "
                        "'ids_match', 'rms_dr', 'max_dr', 'rms_dtheta', 'cpu_s', 'substeps')} "
                        "for r in res['colony']])"),
     "morphology": ("Colony morphology of the continuum models (paper Fig. snapshot)",
