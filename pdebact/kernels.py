@@ -120,12 +120,9 @@ def total(a):
 
 
 @njit(cache=True)
-def clip_sum(f, w, wscale):
-    """Clip f (1-D, in place) to ≥ 0 and return Σ f·(1 + wscale·w) (w: 1-D or empty: Σ f).
-
-    The reference is ``np.maximum(f, 0, out=f); (f * (1 + wscale * w)).sum()`` (`fvm.restore_total`
-    with ``weights = wscale * w``); the terms are the same numbers, the summation is blocked.
-    """
+def _weighted_sum(f, w, wscale, clip):
+    """Σ f·(1 + wscale·w) (w: 1-D or empty: Σ f), blocked and compensated; with ``clip`` the
+    negative entries of f are set to 0 in place first (NaN stays NaN, as with np.maximum)."""
     n = f.size
     weighted = w.size > 0
     s = 0.0
@@ -136,7 +133,7 @@ def clip_sum(f, w, wscale):
         part = 0.0
         for k in range(i, stop):
             v = f[k]
-            if v < 0.0:  # NaN stays NaN, as with np.maximum
+            if clip and v < 0.0:
                 v = 0.0
                 f[k] = 0.0
             if weighted:
@@ -149,27 +146,22 @@ def clip_sum(f, w, wscale):
 
 
 @njit(cache=True)
+def clip_sum(f, w, wscale):
+    """Clip f (1-D, in place) to ≥ 0 and return Σ f·(1 + wscale·w) (w: 1-D or empty: Σ f).
+
+    The reference is ``np.maximum(f, 0, out=f); (f * (1 + wscale * w)).sum()`` (`fvm.restore_total`
+    with ``weights = wscale * w``); the terms are the same numbers, the summation is blocked.
+    """
+    return _weighted_sum(f, w, wscale, True)
+
+
+@njit(cache=True)
 def weighted_total(f, w, wscale):
     """Σ f·(1 + wscale·w) (w: 1-D or empty: Σ f), f unchanged: `clip_sum` without the clip.
 
     The reference is ``(f * (1 + wscale * w)).sum()``; blocked, compensated summation.
     """
-    n = f.size
-    weighted = w.size > 0
-    s = 0.0
-    comp = 0.0
-    i = 0
-    while i < n:
-        stop = min(i + _BLOCK, n)
-        part = 0.0
-        for k in range(i, stop):
-            if weighted:
-                part += f[k] * (1.0 + wscale * w[k])
-            else:
-                part += f[k]
-        s, comp = _add(s, comp, part)
-        i = stop
-    return s + comp
+    return _weighted_sum(f, w, wscale, False)
 
 
 @njit(cache=True)
