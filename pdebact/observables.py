@@ -9,14 +9,17 @@ Definitions (the columns of ``observables.csv``):
 - ``roughness`` :math:`\sigma_h`: the standard deviation over x of the column front heights
   h(x), where h is the largest y at which :math:`u = \rho_B/\rho` crosses ½, located to sub-cell
   precision by linear interpolation between the topmost cell with u > ½ and the one above it
-  (a column with no such cell has h = 0; one whose top cell has u > ½ has h = L_y). A planar front
-  thus has zero roughness exactly, whatever its position relative to the cells;
+  (a column with no such cell has h = 0, or in a window the top of its highest retired colonised
+  cell; one whose top cell has u > ½ has h = L_y). A planar front thus has zero roughness
+  exactly, whatever its position relative to the cells;
 - ``mass_bacteria`` :math:`= \int\rho_B`, ``mass_total`` :math:`= \int(\rho_B + c)`.
 
-With a co-moving window (`pdebact.window`) every column is in the lab frame. A retired row is
-colonised (u > ½ in each of its cells) and what nutrient it still holds is consumed there within
-a time of order :math:`1/(\gamma\rho_B)`: it counts as fully colonised, so the front position
-adds the window's offset ``window_y0`` (one row height per retired row, u = 1), and both
+With a co-moving window (`pdebact.window`) every column is in the lab frame. A retired cell is
+colonised (u > ½) or exhausted (no nutrient left to grow on). What nutrient a colonised one
+still holds is consumed there within a time of order :math:`1/(\gamma\rho_B)`: it counts as
+fully colonised (u = 1), an exhausted uncolonised one as empty, so the front position adds
+``retired_colonised`` cells (the window's offset ``window_y0`` when only colonised rows were
+retired), and both
 ``mass_bacteria`` and ``mass_total`` add the retired :math:`\rho_B + c` (``mass_total`` thus grows
 by the far-field rows the window added ahead, :math:`C_0` each). ``window_y0`` is a column too.
 """
@@ -43,7 +46,9 @@ def front_position(u: np.ndarray, cell_volume: float, Lx: float) -> float:
     return float(u.sum() * cell_volume / Lx)
 
 
-def front_heights(u2d: np.ndarray, y: np.ndarray, level: float = 0.5) -> np.ndarray:
+def front_heights(
+    u2d: np.ndarray, y: np.ndarray, level: float = 0.5, below: np.ndarray | None = None
+) -> np.ndarray:
     """Per-column height of the topmost crossing of ``level`` (see the module docstring).
 
     Parameters
@@ -52,6 +57,9 @@ def front_heights(u2d: np.ndarray, y: np.ndarray, level: float = 0.5) -> np.ndar
         Bacteria fraction, row j at height ``y[j]``.
     y : ndarray, shape (ny,)
         Cell-centre heights, increasing, equally spaced.
+    below : ndarray, shape (nx,), optional
+        The height of a column that has no cell above ``level`` (its front lies below the rows
+        given: a co-moving window's ``retired_top``); 0 if not given.
     """
     ny, nx = u2d.shape
     above = u2d > level
@@ -59,7 +67,7 @@ def front_heights(u2d: np.ndarray, y: np.ndarray, level: float = 0.5) -> np.ndar
     top = ny - 1 - np.argmax(above[::-1, :], axis=0)  # topmost row with u > level
     cols = np.arange(nx)
     dy = y[1] - y[0] if ny > 1 else 1.0
-    h = np.zeros(nx)
+    h = np.zeros(nx) if below is None else np.array(below, dtype=float)
     inner = any_above & (top < ny - 1)
     j = top[inner]
     u0 = u2d[j, cols[inner]]
@@ -94,13 +102,13 @@ class ContinuumSampler:
         win = getattr(model, "window", None)
         u = bacteria_fraction(rho_b, c)
         xf = front_position(u, vol, grid.Lx)
-        y0 = 0.0
+        y0, below = 0.0, None
         m_b, m_c = float(rho_b.sum()), float(c.sum())
         if win is not None:
-            y0 = win.y0
-            xf += y0
+            y0, below = win.y0, win.retired_top
+            xf += win.retired_colonised * vol / grid.Lx
             m_b += win.retired_rho_b + win.retired_c
-        h = front_heights(u.reshape(grid.ny, grid.nx), grid.y_centres() + y0)
+        h = front_heights(u.reshape(grid.ny, grid.nx), grid.y_centres() + y0, below=below)
         speed = math.nan
         if self._last is not None and model.t > self._last[0]:
             speed = (xf - self._last[1]) / (model.t - self._last[0])

@@ -5,8 +5,12 @@ behind it and on untouched nutrient far ahead of it. With ``domain.window = true
 in memory (``domain.Ly`` by ``domain.ny`` rows) is a window onto a plate that is unbounded
 above. After every step:
 
-1. the lowest row that still holds a cell that is not colonised (:math:`u = \rho_B/\rho \le
-   \tfrac12`, i.e. :math:`\rho_B \le c`) is found, ``j_low``;
+1. the lowest row that still holds an *active* cell is found, ``j_low``: a cell that is not
+   colonised (:math:`u = \rho_B/\rho \le \tfrac12`, i.e. :math:`\rho_B \le c`) and whose
+   nutrient is not exhausted (:math:`c > 10^{-4} C_0`, `EXHAUSTED`). An exhausted cell can
+   neither grow (rate :math:`\gamma c`) nor, in sNBNL, pass bacteria on (diffusivity
+   :math:`D_B c`): the fjords that sNBNL fingers leave behind are frozen, and would otherwise
+   pin the window to the run's start;
 2. if ``j_low`` exceeds ``behind_rows`` (``domain.window_behind`` / dy, rounded up), the
    ``k = j_low - behind_rows`` bottom rows are *retired*: their sums of :math:`u`,
    :math:`\rho_B` and c are added to the retired totals and they are dropped, the other rows
@@ -21,9 +25,13 @@ mass with the window across its bottom edge; `Window` records the largest nutrie
 retired cell and the largest jumps of :math:`\rho_B` and c across the bottom edge at each shift,
 which bound that influence (`Window.front_error_bound`).
 
-Lab-frame observables (`pdebact.observables.ContinuumSampler`): a retired cell counts as fully
-colonised, u = 1 (its nutrient converted), so the front position adds the offset height; the
-masses add the retired masses. Mass is exact in the lab frame,
+Lab-frame observables (`pdebact.observables.ContinuumSampler`): a retired colonised cell counts
+as fully colonised, u = 1 (its nutrient converted), a retired exhausted one as empty, so the
+front position adds ``retired_colonised`` cells (the offset height, when the window retired
+colonised rows only); a column whose cells in the window are all uncolonised (the bottom of a
+frozen fjord was retired) has its front at the top edge of its highest retired colonised cell,
+``retired_top`` (to a row, not to sub-cell precision); the masses add the retired masses. Mass
+is exact in the lab frame,
 
 .. math:: \sum_{window}(\rho_B + c) + \sum_{retired}(\rho_B + c)
           = \sum_{t=0}(\rho_B + c) + \sum_{added} C_0 .
@@ -41,11 +49,14 @@ import numpy as np
 
 from .errors import DivergenceError
 
-#: checkpoint layout of `Window.state` (floats; integers are exact in float64 far beyond use)
+#: checkpoint layout of `Window.state` (floats; integers are exact in float64 far beyond use),
+#: followed by ``retired_top`` (``nx`` values)
 _STATE = (
     "offset", "shifts", "retired_u", "retired_rho_b", "retired_c", "added_c", "max_retired_c",
-    "max_edge_step", "max_edge_c",
+    "max_edge_step", "max_edge_c", "retired_colonised",
 )  # fmt: skip
+#: a cell whose nutrient is below this fraction of C0 is exhausted (inactive, may be retired)
+EXHAUSTED = 1e-4
 
 
 class Window:
@@ -85,6 +96,9 @@ class Window:
         self.max_retired_c = 0.0  # largest c of a retired cell
         self.max_edge_step = 0.0  # largest |ρ_B(row k) − ρ_B(row k−1)| at a shift's new edge
         self.max_edge_c = 0.0  # largest |c(row k) − c(row k−1)| at a shift's new edge
+        self.retired_colonised = 0  # retired cells with ρ_B > c
+        self.retired_top = np.zeros(self.nx)  # per column: lab top edge of its highest retired
+        # colonised cell (0: none)
         self.gids = np.arange(self.nx * self.ny, dtype=np.int64)  # lab-frame cell ids
 
     @property
@@ -96,12 +110,13 @@ class Window:
         """Shift the fields (flat, x fastest, modified in place) if the front has moved on.
 
         Returns the number of rows retired (0 if none). Raises `DivergenceError` if the front
-        has come within ``ahead_rows`` of the top, or if no cell of the window is uncolonised.
+        has come within ``ahead_rows`` of the top, or if no cell of the window is active.
         """
         nx = self.nx
         open_ = rho_b <= c
-        first = int(np.argmax(open_))
-        if not open_[first]:
+        active = open_ & (c > EXHAUSTED * self.C0)
+        first = int(np.argmax(active))
+        if not active[first]:
             raise DivergenceError(
                 f"the colony fills the whole window at t = {t:.6g}; the front ran past its top "
                 "(enlarge domain.Ly or lower domain.window_behind)"
@@ -127,6 +142,11 @@ class Window:
         rho = rb_out + c_out
         u = np.divide(rb_out, rho, out=np.zeros_like(rho), where=rho > 0)
         self.retired_u += float(u.sum())
+        colonised = (rb_out > c_out).reshape(k, self.nx)
+        self.retired_colonised += int(colonised.sum())
+        has = colonised.any(axis=0)
+        top = k - 1 - np.argmax(colonised[::-1], axis=0)  # highest colonised retired row
+        self.retired_top[has] = (self.offset + top[has] + 1) * self.dy
         self.retired_rho_b += float(rb_out.sum())
         self.retired_c += float(c_out.sum())
         self.max_retired_c = max(self.max_retired_c, float(c_out.max()))
@@ -185,14 +205,23 @@ class Window:
 
     def state(self) -> np.ndarray:
         """The window's state for checkpoints."""
-        return np.array([float(getattr(self, k)) for k in _STATE])
+        return np.concatenate([[float(getattr(self, k)) for k in _STATE], self.retired_top])
 
     def set_state(self, state: np.ndarray) -> None:
-        """Restore `state` output."""
+        """Restore `state` output (also a state saved before ``retired_colonised`` and
+        ``retired_top`` were kept, when only colonised rows were retired)."""
         vals = np.asarray(state, dtype=float)
-        if vals.shape != (len(_STATE),):
-            raise ValueError(f"a window state has {len(_STATE)} values, got shape {vals.shape}")
-        for k, v in zip(_STATE, vals, strict=True):
+        n = len(_STATE)
+        if vals.shape not in ((n + self.nx,), (n - 1,)):
+            raise ValueError(f"a window state has {n} + {self.nx} values, got shape {vals.shape}")
+        old = vals.shape == (n - 1,)
+        for k, v in zip(_STATE, vals, strict=False):
             setattr(self, k, float(v))
         self.offset, self.shifts = int(vals[0]), int(vals[1])
+        if old:
+            self.retired_colonised = self.offset * self.nx
+            self.retired_top = np.full(self.nx, self.offset * self.dy if self.offset else 0.0)
+        else:
+            self.retired_colonised = int(vals[n - 1])
+            self.retired_top = vals[n:].copy()
         self.gids = np.arange(self.nx * self.ny, dtype=np.int64) + self.offset * self.nx

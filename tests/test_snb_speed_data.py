@@ -42,3 +42,29 @@ def test_member_speed_is_the_late_slope():
     x = 0.5 * t + 0.01 * t**2
     assert snb_speed.speed_of(t, x) == pytest.approx(0.5 + 0.02 * 25.0, rel=1e-9)
     assert snb_speed.speed_of(t, x, third=2) == pytest.approx(0.5 + 0.02 * 15.0, rel=1e-9)
+
+
+def test_committed_roughness_table_is_recomputed_from_the_committed_members():
+    committed = _read(snb_speed.DATA / "roughness.csv")
+    fresh = snb_speed.roughness_table(snb_speed.DATA)
+    assert [(r["series"], float(r["C0"]), int(r["n"])) for r in committed] == [
+        (r["series"], r["C0"], r["n"]) for r in fresh
+    ]
+    for old, new in zip(committed, fresh, strict=True):
+        for key in ("sigma_end", "sigma_end_se", "sigma_end_c13", "beta", "beta_se"):
+            a, b = float(old[key]), new[key]
+            assert (math.isnan(a) and math.isnan(b)) or a == pytest.approx(b, rel=1e-5), key
+
+
+def test_ensemble_roughness_is_the_rms_over_members(tmp_path):
+    # two members with σ_h = 3 and 4 at the end: the ensemble σ_h is √((9 + 16)/2)
+    for e, s in enumerate((3.0, 4.0)):
+        with open(tmp_path / f"snb_C0=1_e{e:02d}.csv", "w") as fh:
+            fh.write("t,front_position,roughness\n")
+            for t in (1.0, 2.0, 4.0):
+                fh.write(f"{t},{t},{s * t / 4.0}\n")
+    (row,) = snb_speed.roughness_table(tmp_path)
+    assert row["n"] == 2
+    assert row["sigma_end"] == pytest.approx(math.sqrt(12.5))
+    assert row["beta"] == pytest.approx(1.0)  # σ_h ∝ t over the second half
+    assert row["sigma_end_se"] == pytest.approx(0.5)

@@ -140,6 +140,56 @@ def test_a_shift_of_colonised_rows_changes_no_lab_observable():
     assert after["window_y0"] == pytest.approx(m.window.offset * m.window.dy)
 
 
+def test_a_frozen_fjord_retires_and_keeps_its_depth():
+    """An exhausted fjord (ρ_B = c = 0, as sNBNL fingers leave behind) does not pin the window:
+    rows up to the lowest active cell retire, the fjord counts as empty in the front position,
+    and its column keeps its lab height (the top of its highest colonised cell) in σ_h."""
+    from pdebact.observables import ContinuumSampler
+    from pdebact.window import EXHAUSTED
+
+    _, win = _pair(noise=True)
+    m = pdebact.build(win)
+    nx, ny = win.domain.nx, win.domain.ny
+    rng = np.random.default_rng(2)
+    j = np.repeat(np.arange(ny), nx)
+    col = np.tile(np.arange(nx), ny)
+    rb = np.where(j < 80, 1.0 + rng.random(nx * ny), 0.0)
+    cc = np.where(j < 80, 0.0, 1.0)
+    fjord = (col == 5) & (j >= 40) & (j < 80)
+    rb[fjord] = 0.0
+    cc[fjord] = np.where(rng.random(fjord.sum()) < 0.5, 0.0, 0.5 * EXHAUSTED)  # exhausted
+    m.set_fields(rb, cc)
+    before = ContinuumSampler(window=True)(m)
+    assert before["roughness"] > 0.05  # the fjord is 40 rows deep
+    k = m.window.update(m._rb, m._cc, t=0.0)
+    assert k == 80 - m.window.behind_rows  # not pinned at the fjord's bottom (row 40)
+    assert m.window.retired_colonised == k * nx - (k - 40)  # the fjord's cells are not
+    after = ContinuumSampler(window=True)(m)
+    assert after["front_position"] == pytest.approx(before["front_position"], abs=1e-13)
+    assert after["roughness"] == pytest.approx(before["roughness"], abs=1e-13)
+    # a fjord that still holds nutrient is active: it pins the window as before
+    cc[fjord] = 0.01
+    m.set_fields(rb, cc)
+    w = Window(nx, ny, m.window.dy, m.window.behind_rows * m.window.dy, 0.3, C0=1.0)
+    assert w.update(m._rb, m._cc, t=0.0) == 40 - w.behind_rows
+
+
+def test_window_state_of_an_older_checkpoint_is_read():
+    """A checkpoint written before ``retired_colonised``/``retired_top`` were kept (only
+    colonised rows retired) restores both from the offset."""
+    w = Window(4, 30, 0.1, behind=0.2, ahead=0.3, C0=1.0)
+    old = np.array([6, 2, 24.0, 30.0, 0.1, 24.0, 0.05, 0.2, 0.1])  # the nine older values
+    w.set_state(old)
+    assert w.offset == 6 and w.retired_colonised == 24
+    np.testing.assert_allclose(w.retired_top, 0.6)
+    w2 = Window(4, 30, 0.1, behind=0.2, ahead=0.3, C0=1.0)
+    w2.set_state(w.state())
+    assert w2.summary() == w.summary()
+    np.testing.assert_array_equal(w2.retired_top, w.retired_top)
+    with pytest.raises(ValueError, match="window state"):
+        w2.set_state(np.zeros(5))
+
+
 def test_window_top_margin_is_exact():
     nx, ny = 3, 20
     w = Window(nx, ny, 0.1, behind=0.2, ahead=0.5, C0=1.0)  # 5 rows ahead

@@ -40,6 +40,7 @@ import sys
 import time
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from pathlib import Path
+from typing import NamedTuple
 
 import numpy as np
 
@@ -51,6 +52,8 @@ FIGURES = HERE / "figures"
 DX = 0.01
 LX = 5.0
 C0S = (16.0, 8.0, 4.0, 2.0, 1.0, 0.5, 0.25)  # cheapest first
+NL_DX = 64.0 / 4096  # the paper's sNBNL grid
+NL_C0S = (8.0, 6.0, 4.0, 3.0, 2.0, 1.0)
 
 
 def rough_room(C0: float) -> float:
@@ -60,43 +63,77 @@ def rough_room(C0: float) -> float:
     return max(2.5, 1.5 / math.sqrt(C0) + 1.0)
 
 
-#: the series: name -> (noise, nutrient D, C0 values, seeds in pass 1)
+def nl_rough_room(C0: float) -> float:
+    """The same for sNBNL, whose fronts at small C0 grow fingers (span ∝ t): 5/C0, at least
+    `rough_room` (a first member at C0 = 2 spanned ≈ 0.3 by γC0·t = 60)."""
+    return max(rough_room(C0), 5.0 / C0)
+
+
+class Series(NamedTuple):
+    """One series of members: the model, its C0 values and plate."""
+
+    noise: bool
+    D: float  # nutrient diffusivity
+    nonlinear: bool  # bacteria diffusion D_B ∇·(c∇ρ_B) (sNBNL)
+    C0s: tuple[float, ...]
+    seeds: int  # members per C0 in the first pass
+    dx: float = DX
+    Lx: float = LX
+    scaling: str = "lattice"  # noise convention (`pdebact.noise`)
+    grow: bool = True  # whether ``--seeds N`` grows it to N members
+    D_B: float = PAPER["D_B"]
+
+
 SERIES = {
-    "snb": (True, PAPER["D"], C0S, 2),
-    "nb": (False, PAPER["D"], C0S, 1),
-    "ddb": (True, PAPER["D_B"], (4.0, 1.0), 2),
+    "snb": Series(True, PAPER["D"], False, C0S, 2),
+    "nb": Series(False, PAPER["D"], False, C0S, 1, grow=False),
+    "ddb": Series(True, PAPER["D_B"], False, (4.0, 1.0), 2),
+    # the paper's Fig. velocity (b): sNBNL on its L = 64, N = 4096 grid
+    "snbnl": Series(True, PAPER["D"], True, NL_C0S, 2, dx=NL_DX),
+    # the paper's plate width L = 32 at one C0: does the width matter?
+    "snb32": Series(True, PAPER["D"], False, (4.0,), 1, Lx=32.0, grow=False),
+    # the other noise convention: σ per unit area, ∝ 1/√(cell area) per cell
+    "snbc": Series(True, PAPER["D"], False, (4.0, 1.0), 2, scaling="continuum", grow=False),
 }
+#: the paper's Fig. snapshot row (a): sNB at C0 = 1 for other bacterial diffusivities
+DB_ROW = (4e-3, 2e-3, 1e-3, 2.5e-4)
+SERIES.update({f"db{d:g}": Series(True, PAPER["D"], False, (1.0,), 1, grow=False, D_B=d)
+               for d in DB_ROW})  # fmt: skip
 
 
-def v_star(C0: float) -> float:
-    """Mean-field pulled-front speed 2√(γ D_B C0)."""
+def v_star(C0: float, nonlinear: bool = False, D_B: float = PAPER["D_B"]) -> float:
+    """Mean-field pulled-front speed: 2√(γ D_B C0) (sNB), 2 C0 √(γ D_B) (sNBNL)."""
     from pdebact import theory
 
-    return theory.pulled_front_speed(PAPER["gamma"], PAPER["D_B"], C0)
+    return theory.pulled_front_speed(PAPER["gamma"], D_B, C0, nonlinear)
 
 
-def member_scene(series: str, C0: float, seed: int, dx: float = DX, Lx: float = LX,
-                 span: float = 300.0):  # fmt: skip
+def member_scene(series: str, C0: float, seed: int, dx: float | None = None,
+                 Lx: float | None = None, span: float = 300.0):  # fmt: skip
     """The scene of one member (see the module docstring)."""
     import pdebact
     from pdebact import theory
     from pdebact.scene import window_defaults
 
-    noise, D, _, _ = SERIES[series]
-    gamma, D_B = PAPER["gamma"], PAPER["D_B"]
+    sr = SERIES[series]
+    noise, D, nonlinear = sr.noise, sr.D, sr.nonlinear
+    dx = sr.dx if dx is None else dx
+    Lx = sr.Lx if Lx is None else Lx
+    gamma, D_B = PAPER["gamma"], sr.D_B
     t_end = span / (gamma * C0)
     dt = 0.1 / (gamma * C0)
     effects = {
         "nutrient_diffusion": {"D": D},
-        "bacteria_diffusion": {"D_B": D_B},
+        "bacteria_diffusion": {"D_B": D_B, "nonlinear": nonlinear},
         "growth": {"gamma": gamma},
     }
     if noise:
-        effects["noise"] = {"mu": PAPER["mu"], "generator": "keyed"}
+        effects["noise"] = {"mu": PAPER["mu"], "generator": "keyed", "scaling": sr.scaling}
     behind, _ = window_defaults(effects, C0)
-    lam = theory.decay_rate(gamma, D_B, C0)
-    ahead = 20.0 / lam + 2.0 * min(math.sqrt(D * t_end), D / (0.4 * v_star(C0)))
-    Ly = dx * math.ceil((behind + rough_room(C0) + ahead) / dx)
+    lam = theory.decay_rate(gamma, D_B, C0, nonlinear)
+    ahead = 20.0 / lam + 2.0 * min(math.sqrt(D * t_end), D / (0.4 * v_star(C0, nonlinear, D_B)))
+    room = rough_room(C0) if not nonlinear else nl_rough_room(C0)
+    Ly = dx * math.ceil((behind + room + ahead) / dx)
     return pdebact.scene_from_dict({
         "scene": {"kind": "continuum", "t_end": t_end, "dt": dt, "seed": seed,
                   "description": f"{series} C0={C0:g}"},
@@ -108,15 +145,18 @@ def member_scene(series: str, C0: float, seed: int, dx: float = DX, Lx: float = 
     }, name=f"{series}-C0-{C0:g}")  # fmt: skip
 
 
-def members(seeds: int | None = None) -> list[tuple[str, float, int, int]]:
-    """(series, C0, ensemble index, seed) of every member, cheapest first within a pass."""
+def members(seeds: int | None = None, series_names=None) -> list[tuple[str, float, int, int]]:
+    """(series, C0, ensemble index, seed) of every member (of ``series_names``, default all),
+    cheapest first within a pass."""
     from pdebact.sweep import member_seeds
 
     out = []
-    for series, (_, _, c0s, n) in SERIES.items():
-        n = n if seeds is None else max(n, seeds if series != "nb" else 1)
+    for series, sr in SERIES.items():
+        if series_names and series not in series_names:
+            continue
+        n = max(sr.seeds, seeds) if seeds is not None and sr.grow else sr.seeds
         ss = member_seeds(1, n)
-        out += [(series, C0, e, ss[e]) for e in range(n) for C0 in c0s]
+        out += [(series, C0, e, ss[e]) for e in range(n) for C0 in sr.C0s]
     order = {s: i for i, s in enumerate(SERIES)}
     # pass by pass (ensemble index), cheapest C0 first, the three series of a C0 together
     return sorted(out, key=lambda m: (m[2], -m[1], order[m[0]]))
@@ -150,13 +190,14 @@ def _run_member(args) -> tuple[str, float, str]:
         return str(out), time.perf_counter() - t0, f"interrupted: {exc}"
     except Exception as exc:  # noqa: BLE001 - recorded, the study goes on
         msg = f"{type(exc).__name__}: {exc}"
+        out.mkdir(parents=True, exist_ok=True)
         failed.write_text(msg + "\n")
         return str(out), time.perf_counter() - t0, f"failed: {msg}"
 
 
-def run_all(runs: Path, workers: int, seeds: int | None) -> None:
+def run_all(runs: Path, workers: int, seeds: int | None, series_names=None) -> None:
     runs.mkdir(parents=True, exist_ok=True)
-    todo = [(s, c, e, seed, str(runs)) for s, c, e, seed in members(seeds)]
+    todo = [(s, c, e, seed, str(runs)) for s, c, e, seed in members(seeds, series_names)]
     print(f"{len(todo)} members into {runs}", flush=True)
     with ProcessPoolExecutor(max_workers=workers) as pool:
         futs = [pool.submit(_run_member, a) for a in todo]
@@ -194,6 +235,8 @@ def read_member(path: Path) -> dict[str, np.ndarray]:
 
 def table(data: Path = DATA) -> list[dict]:
     """One row per (series, C0): mean V, its standard error, V/v*, λ*·dx, member count."""
+    from pdebact import theory
+
     groups: dict[tuple[str, float], list[tuple[float, float]]] = {}
     for p in sorted(data.glob("*_C0=*_e*.csv")):
         series, rest = p.stem.split("_C0=")
@@ -205,8 +248,9 @@ def table(data: Path = DATA) -> list[dict]:
     for (series, C0), vs in sorted(groups.items()):
         v, vm = np.array(vs).T
         se = float(v.std(ddof=1) / math.sqrt(v.size)) if v.size > 1 else math.nan
-        vs_ = v_star(C0)
-        lam_dx = math.sqrt(PAPER["gamma"] * C0 / PAPER["D_B"]) * DX
+        sr = SERIES[series]
+        vs_ = v_star(C0, sr.nonlinear, sr.D_B)
+        lam_dx = theory.decay_rate(PAPER["gamma"], sr.D_B, C0, sr.nonlinear) * sr.dx
         rows.append({
             "series": series, "C0": C0, "n": int(v.size), "V": float(v.mean()), "V_se": se,
             "v_star": vs_, "V_over_vstar": float(v.mean()) / vs_,
@@ -224,39 +268,208 @@ def write_table(rows: list[dict], path: Path) -> None:
             w.writerow({k: (f"{v:.6g}" if isinstance(v, float) else v) for k, v in r.items()})
 
 
+MARKS = {"snb": ("s", "sNB, D = 0.1", "C0"), "nb": ("o", "NB (no noise), D = 0.1", "C1"),
+         "ddb": ("^", "sNB, D = D_B", "C2"), "snbnl": ("D", "sNBNL, D = 0.1", "C3"),
+         "snb32": ("x", "sNB, L_x = 32", "C4"),
+         "snbc": ("v", "sNB, continuum noise", "C5")}  # fmt: skip
+
+
+def ensembles(data: Path = DATA) -> dict[tuple[str, float], list[dict[str, np.ndarray]]]:
+    """The committed members grouped by (series, C0), in member order."""
+    out: dict[tuple[str, float], list[dict[str, np.ndarray]]] = {}
+    for p in sorted(data.glob("*_C0=*_e*.csv")):
+        series, rest = p.stem.split("_C0=")
+        out.setdefault((series, float(rest.split("_e")[0])), []).append(read_member(p))
+    return out
+
+
+def _se(x: np.ndarray) -> float:
+    """Standard error of the mean of ``x`` (nan for one value)."""
+    return float(x.std(ddof=1) / math.sqrt(x.size)) if x.size > 1 else math.nan
+
+
+def roughness_table(data: Path = DATA) -> list[dict]:
+    r"""One row per noisy (series, C0): the ensemble roughness
+    :math:`\sigma_h = \langle\sigma_{h,i}^2\rangle^{1/2}` at the end (and × C0^{1/3}, the
+    paper's collapse), and the growth exponent β (slope of log σ_h against log t over the
+    second half of the run, per member, `validation.roughness.growth_exponent`) as mean ± SE."""
+    from .roughness import growth_exponent
+
+    rows = []
+    for (series, C0), ms in sorted(ensembles(data).items()):
+        if not SERIES[series].noise:
+            continue  # the mean-field front stays flat
+        t = ms[0]["t"]
+        betas = np.array([growth_exponent(m["t"], m["roughness"], t[-1] / 2) for m in ms])
+        ends = np.array([m["roughness"][-1] for m in ms])
+        n = len(ms)
+        sig = float(np.sqrt(np.mean(ends**2)))
+        rows.append({
+            "series": series, "C0": C0, "n": n, "t_end": float(t[-1]),
+            "sigma_end": sig, "sigma_end_se": _se(ends),
+            "sigma_end_c13": sig * C0 ** (1 / 3), "beta": float(betas.mean()),
+            "beta_se": _se(betas),
+        })  # fmt: skip
+    return rows
+
+
 def plot(rows: list[dict], data: Path, path: Path) -> None:
+    """Fig. velocity (a) and (b) of the paper, and V(t) at C0 = 1 (member 0 of each series)."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, (a, b) = plt.subplots(1, 2, figsize=(11, 4.2))
-    marks = {"snb": ("s", "sNB, D = 0.1"), "nb": ("o", "NB (no noise), D = 0.1"),
-             "ddb": ("^", "sNB, D = D_B")}  # fmt: skip
-    colour = {"snb": "C0", "nb": "C1", "ddb": "C2"}
-    for series, (m, label) in marks.items():
+    fig, (a, b, c) = plt.subplots(1, 3, figsize=(15, 4.2))
+    unit = 2 * math.sqrt(PAPER["D_B"])
+    for series, (m, label, colour) in MARKS.items():
         rs = [r for r in rows if r["series"] == series]
         if not rs:
             continue
         c0 = np.array([r["C0"] for r in rs])
-        v = np.array([r["V"] for r in rs]) / (2 * math.sqrt(PAPER["D_B"]))
-        se = np.nan_to_num(np.array([r["V_se"] for r in rs])) / (2 * math.sqrt(PAPER["D_B"]))
-        a.errorbar(c0, v, yerr=se, fmt=m, label=label, capsize=2, color=colour[series])
-    c = np.geomspace(0.2, 20, 50)
-    a.plot(c, np.sqrt(c), "k-", lw=0.8, label=r"mean field $\sqrt{C_0}$")
-    unresolved = 1.0 / (DX**2 / PAPER["D_B"])  # λ*·dx = 1
-    a.axvspan(unresolved, 20, color="0.9", label=r"$\lambda^* dx > 1$")
+        v = np.array([r["V"] for r in rs]) / unit
+        se = np.nan_to_num(np.array([r["V_se"] for r in rs])) / unit
+        ax = b if SERIES[series].nonlinear else a
+        ax.errorbar(c0, v, yerr=se, fmt=m, label=label, capsize=2, color=colour)
+    cc = np.geomspace(0.2, 20, 50)
+    a.plot(cc, np.sqrt(cc), "k-", lw=0.8, label=r"mean field $\sqrt{C_0}$")
+    a.axvspan(PAPER["D_B"] / DX**2, 20, color="0.9", label=r"$\lambda^* dx > 1$")
     a.set(xscale="log", yscale="log", xlabel="C0", ylabel=r"$V / 2\sqrt{D_B}$",
-          title="front speed (L_x = 5, dx = 0.01)")  # fmt: skip
-    a.legend(fontsize=8)
-    for p in sorted(data.glob("*_C0=1_e00.csv")):
-        o = read_member(p)
-        series = p.stem.split("_C0=")[0]
-        b.plot(o["t"][1:], o["speed"][1:] / v_star(1.0), label=marks[series][1], lw=0.9,
-               color=colour[series])  # fmt: skip
-    b.axhline(1.0, color="k", lw=0.8)
-    b.set(xlabel="t", ylabel="V(t) / v*", title="C0 = 1, member 0", ylim=(0, 1.2))
-    b.legend(fontsize=8)
+          title=f"(a) sNB front speed (L_x = {LX:g}, dx = {DX:g})")  # fmt: skip
+    cc = np.geomspace(0.8, 10, 50)
+    b.plot(cc, cc, "k-", lw=0.8, label=r"mean field $C_0$")
+    b.set(xscale="log", yscale="log", xlabel="C0", ylabel=r"$V / 2\sqrt{D_B}$",
+          title=f"(b) sNBNL front speed (L_x = {LX:g}, dx = {NL_DX:g})")  # fmt: skip
+    for ax in (a, b):
+        ax.legend(fontsize=8)
+    for (series, C0), ms in sorted(ensembles(data).items()):
+        if C0 == 1.0 and series in MARKS:
+            o = ms[0]
+            _, label, colour = MARKS[series]
+            vs = v_star(1.0, SERIES[series].nonlinear)
+            c.plot(o["t"][1:], o["speed"][1:] / vs, label=label, lw=0.9, color=colour)
+    c.axhline(1.0, color="k", lw=0.8)
+    c.set(xlabel="t", ylabel="V(t) / v*", title="(c) C0 = 1, member 0", ylim=(0, 1.2))
+    c.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def plot_roughness(rows: list[dict], data: Path, path: Path) -> None:
+    """The paper's Fig. stats: σ_h against t V/L_x for sNB (with the σ_h C0^{1/3} collapse) and
+    sNBNL, ensemble roughness per C0, V the series' measured speed at that C0."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    speed = {(r["series"], r["C0"]): r["V"] for r in rows}
+    fig, (a, b, c) = plt.subplots(1, 3, figsize=(15, 4.2))
+    for (series, C0), ms in sorted(ensembles(data).items()):
+        if series not in ("snb", "snbnl"):
+            continue
+        t = ms[0]["t"][1:]
+        s = np.sqrt(np.mean([m["roughness"][1:] ** 2 for m in ms], axis=0))
+        tau = t * speed[(series, C0)] / LX
+        label = f"C0 = {C0:g} ({len(ms)})"
+        if series == "snb":
+            a.loglog(tau, s, lw=0.9, label=label)
+            b.loglog(tau, s * C0 ** (1 / 3), lw=0.9, label=label)
+        else:
+            c.loglog(tau, s, lw=0.9, label=label)
+    for ax, k, what in ((a, 1 / 3, "t^{1/3}"), (b, 1 / 3, "t^{1/3}"), (c, 1.0, "t")):
+        x0, x1 = ax.get_xlim()
+        y0 = ax.get_ylim()[0]
+        if ax.lines:
+            xs = np.geomspace(max(x0, 1e-3), x1, 20)
+            ax.loglog(xs, 3 * y0 * (xs / xs[0]) ** k, "k--", lw=0.8, label=f"∝ ${what}$")
+            ax.legend(fontsize=7)
+        ax.set_xlabel(r"$t V / L_x$")
+    a.set(ylabel=r"$\sigma_h$", title="(a) sNB")
+    b.set(ylabel=r"$\sigma_h C_0^{1/3}$", title="(a, inset) sNB collapse")
+    c.set(ylabel=r"$\sigma_h$", title="(b) sNBNL")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+SNAPSHOT_ROWS = {
+    "a": [(f"db{d:g}", 1.0) for d in DB_ROW[:3]] + [("snb", 1.0), (f"db{DB_ROW[3]:g}", 1.0)],
+    "b": [("snb", C0) for C0 in sorted(C0S)],
+    "c": [("snbnl", C0) for C0 in sorted(NL_C0S)],
+}
+
+
+def snapshots(runs: Path, data: Path = DATA, pixel: float = 0.02) -> int:
+    """Keep the final ρ_B/ρ of member 0 of each panel of the paper's Fig. snapshot
+    (`SNAPSHOT_ROWS`) as ``snapshots.npz`` in ``data``: the rows of the window from half a unit
+    below the lowest to half a unit above the highest front height, block-averaged to cells of
+    about ``pixel`` and stored as 8-bit fractions (the picture is drawn from this file)."""
+    import pdebact
+    from pdebact import observables as obs
+
+    arrays = {}
+    for panels in SNAPSHOT_ROWS.values():
+        for series, C0 in panels:
+            d = folder(runs, series, C0, 0)
+            if not (d / "run.json").is_file():
+                continue
+            run = pdebact.open_run(d)
+            u = run.frames[-1].fields["u"]
+            dom = run.scene.domain
+            dy = dom["Ly"] / dom["ny"]
+            y0 = float(run.observables.get("window_y0", [0.0])[-1])
+            y = y0 + (np.arange(u.shape[0]) + 0.5) * dy
+            h = obs.front_heights(u, y)
+            j0 = max(0, int((h.min() - 0.5 - y0) / dy))
+            j1 = min(u.shape[0], int(math.ceil((h.max() + 0.5 - y0) / dy)))
+            k = max(1, round(pixel / dy))
+            crop = u[j0 : j0 + (j1 - j0) // k * k, : u.shape[1] // k * k]
+            crop = crop.reshape(crop.shape[0] // k, k, crop.shape[1] // k, k).mean(axis=(1, 3))
+            key = f"{series}_C0={C0:g}"
+            arrays[key] = np.round(np.clip(crop, 0, 1) * 255).astype(np.uint8)
+            top = y0 + (j0 + crop.shape[0] * k) * dy
+            t = run.observables["t"][-1]
+            arrays[key + "_extent"] = np.array([0.0, dom["Lx"], y0 + j0 * dy, top, t])
+    if arrays:
+        np.savez_compressed(data / "snapshots.npz", **arrays)
+    return sum(1 for key in arrays if not key.endswith("_extent"))
+
+
+def plot_snapshots(data: Path, path: Path) -> None:
+    """The paper's Fig. snapshot from ``snapshots.npz``: (a) sNB at C0 = 1 for several D_B,
+    (b) sNB at several C0, (c) sNBNL at several C0, each at the end of its run."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    src = data / "snapshots.npz"
+    if not src.is_file():
+        return
+    z = np.load(src)
+    ncol = max(len(p) for p in SNAPSHOT_ROWS.values())
+    fig, axes = plt.subplots(3, ncol, figsize=(2.6 * ncol, 9.5), squeeze=False)
+    for i, (row, panels) in enumerate(SNAPSHOT_ROWS.items()):
+        for j in range(ncol):
+            ax = axes[i, j]
+            ax.set_axis_off()
+            if j >= len(panels):
+                continue
+            series, C0 = panels[j]
+            key = f"{series}_C0={C0:g}"
+            if key not in z:
+                continue
+            x0, x1, y0, y1, t = z[key + "_extent"]
+            ax.imshow(z[key] / 255.0, origin="lower", extent=(x0, x1, y0, y1), cmap="inferno",
+                      vmin=0, vmax=1, interpolation="nearest")  # fmt: skip
+            sr = SERIES[series]
+            what = f"D_B = {sr.D_B:g}" if row == "a" else f"C0 = {C0:g}"
+            ax.set_title(f"({row}) {what}, t = {t:.0f}", fontsize=9)
+            ax.set_axis_on()
+            ax.tick_params(labelsize=7)
+    fig.suptitle("final ρ_B/ρ: (a) sNB, C0 = 1; (b) sNB; (c) sNBNL (window crops, L_x = 5)")
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
@@ -267,11 +480,20 @@ def analyse(data: Path = DATA, figures: Path = FIGURES) -> list[dict]:
     if not rows:
         sys.exit(f"no member data in {data}")
     write_table(rows, data / "table.csv")
+    rough = roughness_table(data)
+    write_table(rough, data / "roughness.csv")
     plot(rows, data, figures / "snb_speed.png")
+    plot_roughness(rows, data, figures / "snb_roughness.png")
+    plot_snapshots(data, figures / "snb_snapshot.png")
     for r in rows:
-        print(f"{r['series']:4s} C0={r['C0']:<5g} n={r['n']} V={r['V']:.4g} ± {r['V_se']:.2g}  "
+        print(f"{r['series']:5s} C0={r['C0']:<5g} n={r['n']} V={r['V']:.4g} ± {r['V_se']:.2g}  "
               f"V/v*={r['V_over_vstar']:.3f} (middle third {r['V_mid_over_vstar']:.3f})  "
               f"λ*dx={r['lambda_dx']:.2f}")  # fmt: skip
+    for r in rough:
+        print(
+            f"{r['series']:5s} C0={r['C0']:<5g} n={r['n']} σ_h(end)={r['sigma_end']:.3g}  "
+            f"σ_h C0^(1/3)={r['sigma_end_c13']:.3g}  β={r['beta']:.2f} ± {r['beta_se']:.2f}"
+        )
     return rows
 
 
@@ -283,11 +505,14 @@ def main(argv=None) -> None:
     p.add_argument("--runs", type=Path, default=Path("runs/snb_speed"), help="member folders")
     p.add_argument("--workers", type=int, default=2)
     p.add_argument("--seeds", type=int, default=None, help="grow the noisy series to N seeds")
+    p.add_argument("--series", nargs="+", choices=list(SERIES), default=None,
+                   help="run only these series (two commands may then share --runs)")  # fmt: skip
     a = p.parse_args(argv)
     if a.full:
-        run_all(a.runs, a.workers, a.seeds)
+        run_all(a.runs, a.workers, a.seeds, a.series)
     if a.collect:
         print(f"collected {collect(a.runs)} members into {DATA}")
+        print(f"kept {snapshots(a.runs)} snapshot panels in {DATA / 'snapshots.npz'}")
     if a.analyse:
         analyse()
 
