@@ -64,9 +64,11 @@ def rough_room(C0: float) -> float:
 
 
 def nl_rough_room(C0: float) -> float:
-    """The same for sNBNL, whose fronts at small C0 grow fingers (span ∝ t): 5/C0, at least
-    `rough_room` (a first member at C0 = 2 spanned ≈ 0.3 by γC0·t = 60)."""
-    return max(rough_room(C0), 5.0 / C0)
+    """The same for sNBNL, whose fingers lengthen all the time (span ∝ t), leaving slowly
+    growing fjords behind (c ≈ 1.5% of C0 at their bottoms: not exhausted, so they hold the
+    window, `pdebact.window`): 6 (measured spans at γC0·t ≈ 240: 2.3 at C0 = 6, more than 2.5
+    at C0 = 4)."""
+    return max(rough_room(C0), 6.0)
 
 
 class Series(NamedTuple):
