@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+
 import pdebact
 
 
@@ -62,3 +64,15 @@ def assert_raw_conservation(model) -> None:
     assert model.fixup.last, "no fix-up was recorded"
     for name, last in model.fixup.last.items():
         assert last["raw_error"] <= 0.5 * last["budget"], (name, last)
+
+
+def gap_in_se(hi, lo, key):
+    """hi[key] − lo[key] in units of their combined standard error."""
+    return (hi[key] - lo[key]) / math.hypot(hi[key + "_se"], lo[key + "_se"])
+
+
+def student_k(n):
+    """One-sided 99.5% Student-t factor for a standard error from n members (3 SE for large n)."""
+    from scipy.stats import t
+
+    return float(t.ppf(0.995, n - 1))

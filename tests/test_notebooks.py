@@ -24,7 +24,7 @@ def test_notebooks_are_generated_from_make_notebooks(tmp_path, monkeypatch):
         assert [c.source for c in fresh.cells] == [c.source for c in stored.cells], nb.name
 
 
-# front_speed and roughness run the same computation as tests/test_validation.py; executing
+# front_speed and roughness run the same computation as tests/test_validation_*.py; executing
 # them again would double that CI time, so only their generation is checked above.
 CHEAP = [
     p for p in NOTEBOOKS if p.stem in ("bramson", "work_precision", "morphology", "brunet_derrida")

@@ -68,3 +68,26 @@ def test_ensemble_roughness_is_the_rms_over_members(tmp_path):
     assert row["sigma_end"] == pytest.approx(math.sqrt(12.5))
     assert row["beta"] == pytest.approx(1.0)  # σ_h ∝ t over the second half
     assert row["sigma_end_se"] == pytest.approx(0.5)
+
+
+def test_committed_scaling_fits_are_recomputed_from_the_committed_members():
+    committed = _read(snb_speed.DATA / "fits.csv")
+    fresh = snb_speed.scaling_fits(snb_speed.DATA)
+    assert len(committed) == len(fresh)
+    for old, new in zip(committed, fresh, strict=True):
+        assert (old["series"], int(old["points"])) == (new["series"], new["points"])
+        for key in ("exponent", "exponent_se"):
+            a, b = float(old[key]), new[key]
+            assert (math.isnan(a) and math.isnan(b)) or a == pytest.approx(b, rel=1e-5), key
+
+
+def test_scaling_fit_recovers_a_power_law(tmp_path):
+    # fronts x = V t with V = 0.1 C0^0.7, two members per C0: the fit gives 0.7 exactly
+    for C0 in (1.0, 2.0, 4.0):
+        for e in range(2):
+            with open(tmp_path / f"snb_C0={C0:g}_e{e:02d}.csv", "w") as fh:
+                fh.write("t,front_position,roughness\n")
+                for t in range(10):
+                    fh.write(f"{t},{0.1 * C0**0.7 * t + e},0.0\n")
+    fits = [f for f in snb_speed.scaling_fits(tmp_path) if f["C0_max"] == 4.0]
+    assert fits and all(f["exponent"] == pytest.approx(0.7, abs=1e-9) for f in fits)

@@ -477,11 +477,41 @@ def plot_snapshots(data: Path, path: Path) -> None:
     plt.close(fig)
 
 
+#: the scaling fits: (series, smallest C0, largest C0, the paper's exponent)
+FITS = (("snb", 0.0, 4.0, 0.5), ("snb", 0.0, math.inf, 0.5), ("nb", 0.0, math.inf, 0.5),
+        ("snbnl", 3.0, math.inf, 1.0), ("snbnl", 0.0, math.inf, 1.0))  # fmt: skip
+
+
+def scaling_fits(data: Path = DATA) -> list[dict]:
+    r"""The exponent of V ∝ C0^α per series and C0 range (`FITS`): least squares of ln V against
+    ln C0 over every member, with its standard error; C0 ≤ 4 for sNB is the range where the
+    paper's grid resolves the front (λ*·dx < 1)."""
+    out = []
+    for series, lo, hi, paper in FITS:
+        pts = [(C0, speed_of(m["t"], m["front_position"]))
+               for (s_, C0), ms in ensembles(data).items() if s_ == series and lo <= C0 <= hi
+               for m in ms]  # fmt: skip
+        c0s = {c for c, _ in pts}
+        if len(c0s) < 2:
+            continue
+        x, y = np.log([c for c, _ in pts]), np.log([v for _, v in pts])
+        (slope, icpt), cov = np.polyfit(x, y, 1, cov=len(pts) > 3)
+        se = float(np.sqrt(cov[0, 0])) if len(pts) > 3 else math.nan
+        out.append({
+            "series": series, "C0_min": min(c0s), "C0_max": max(c0s), "points": len(pts),
+            "exponent": float(slope), "exponent_se": se, "paper": paper,
+        })  # fmt: skip
+    return out
+
+
 def analyse(data: Path = DATA, figures: Path = FIGURES) -> list[dict]:
     rows = table(data)
     if not rows:
         sys.exit(f"no member data in {data}")
     write_table(rows, data / "table.csv")
+    fits = scaling_fits(data)
+    if fits:
+        write_table(fits, data / "fits.csv")
     rough = roughness_table(data)
     write_table(rough, data / "roughness.csv")
     plot(rows, data, figures / "snb_speed.png")
@@ -491,6 +521,11 @@ def analyse(data: Path = DATA, figures: Path = FIGURES) -> list[dict]:
         print(f"{r['series']:5s} C0={r['C0']:<5g} n={r['n']} V={r['V']:.4g} ± {r['V_se']:.2g}  "
               f"V/v*={r['V_over_vstar']:.3f} (middle third {r['V_mid_over_vstar']:.3f})  "
               f"λ*dx={r['lambda_dx']:.2f}")  # fmt: skip
+    for r in fits:
+        print(
+            f"{r['series']:5s} V ∝ C0^α over C0 = {r['C0_min']:g}…{r['C0_max']:g}: "
+            f"α = {r['exponent']:.3f} ± {r['exponent_se']:.3f} (paper {r['paper']:g})"
+        )
     for r in rough:
         print(
             f"{r['series']:5s} C0={r['C0']:<5g} n={r['n']} σ_h(end)={r['sigma_end']:.3g}  "

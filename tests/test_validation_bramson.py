@@ -1,0 +1,29 @@
+"""`validation.bramson` at --quick size, with the checks its data support.
+
+Tolerances come from theory (next term of the pulled-front expansion), from the data's own
+systematic spread (fit windows), or from the ensemble's standard errors. (One file per validation
+script, so that the test run's workers share them out.)
+"""
+
+import math
+
+import pytest
+
+from validation import bramson
+
+pytestmark = pytest.mark.slow
+
+
+def test_bramson_quick(tmp_path):
+    res = bramson.run(quick=True, out=tmp_path)
+    assert (tmp_path / "bramson.png").is_file() and (tmp_path / "bramson_lag.csv").is_file()
+    early, late = res["lag"]
+    expected = late["expected_3_over_2lambda"]
+    # the window drift measures the slower corrections: the late fit is within it of 3/(2λ)
+    drift = abs(early["lag_coefficient"] - late["lag_coefficient"])
+    assert abs(late["lag_coefficient"] - expected) <= drift + 3 * late["lag_se"]
+    for d in res["dispersion"]:
+        # measured vs discrete theory + Bramson: within the t^{-3/2} term's window average
+        t1, t2 = 15.0, 30.0
+        evs = 3 * math.sqrt(math.pi) / 2 * 2 * (t1**-0.5 - t2**-0.5) / (t2 - t1)
+        assert abs(d["v_measured"] - d["v_predicted"]) <= evs
