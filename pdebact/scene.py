@@ -14,7 +14,7 @@ import math
 import os
 import tomllib
 from collections.abc import Iterable, Iterator, Mapping
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from importlib import resources
 from pathlib import Path
 from typing import Any
@@ -208,6 +208,10 @@ class Scene:
         The validated tables, defaults filled in.
     effects : Section
         One `Section` of parameters per enabled effect, by effect name.
+    given : Section or None
+        The tables as given (after overrides, before defaults were filled in): what `replace`
+        starts from, so that a default derived from another key (``output.every`` from
+        ``t_end``, ``dt = "auto"``) is derived again. Not part of equality.
     """
 
     name: str
@@ -221,6 +225,7 @@ class Scene:
     effects: Section
     output: Section
     solver: Section
+    given: Section | None = field(default=None, compare=False, repr=False)
 
     def to_dict(self) -> dict[str, Any]:
         """The resolved scene as plain nested dicts (what ``scene.toml`` holds)."""
@@ -241,8 +246,11 @@ class Scene:
         return dumps_toml(self.to_dict())
 
     def replace(self, **overrides: Any) -> Scene:
-        """A new scene with dotted-key overrides applied and validated again."""
-        return scene_from_dict(self.to_dict(), name=self.name, overrides=overrides)
+        """A new scene with dotted-key overrides applied to the tables as given, validated
+        again: defaults derived from other keys (``output.every``, ``output.checkpoint_every``,
+        ``output.png_every`` from ``t_end``; ``dt = "auto"``) are derived anew."""
+        base = self.given if self.given is not None else self.to_dict()
+        return scene_from_dict(base, name=self.name, overrides=overrides)
 
     def has(self, effect: str) -> bool:
         """Whether the scene enables an effect."""
@@ -366,6 +374,7 @@ def scene_from_dict(
         if not isinstance(overrides, Mapping):
             overrides = dict(parse_override(s) for s in overrides)
         _apply_overrides(raw, overrides)
+    given = _freeze(raw)
     for key in raw:
         if key not in TOP_LEVEL:
             raise unknown_key("", key, list(TOP_LEVEL))
@@ -435,6 +444,7 @@ def scene_from_dict(
         effects=Section(effects),
         output=Section(output),
         solver=Section(solver),
+        given=given,
     )
 
 

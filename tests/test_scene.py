@@ -231,3 +231,26 @@ def test_spectral_bytes_per_cell_cover_what_is_measured(nonlinear):
     charged = bytes_per_cell("spectral", "cg", nonlinear)
     assert measured <= charged  # measured 147 (sNB), 205 (sNBNL)
     assert charged <= 1.3 * measured  # and not a blanket over-estimate
+
+
+def test_replace_derives_the_defaults_again():
+    """Keys left to their defaults (derived from t_end, or dt = "auto") are derived anew by
+    `Scene.replace`; keys the scene gives are kept."""
+    base = pdebact.scene_from_dict(
+        {
+            "scene": {"kind": "continuum", "t_end": 10.0, "dt": "auto"},
+            "domain": {"Lx": 1.0, "Ly": 4.0, "nx": 4, "ny": 40},
+            "initial": {"C0": 1.0},
+            "effects": {"bacteria_diffusion": {"D_B": 1e-3}, "growth": {"gamma": 1.0}},
+            "output": {"png_every": 5.0},
+        }
+    )
+    longer = base.replace(**{"scene.t_end": 100.0})
+    assert (base.output["every"], longer.output["every"]) == (0.1, 1.0)
+    assert (base.output["checkpoint_every"], longer.output["checkpoint_every"]) == (1.0, 10.0)
+    assert longer.output["png_every"] == 5.0  # given: kept
+    assert longer == pdebact.scene_from_dict(base.to_dict() | {
+        "scene": base.to_dict()["scene"] | {"t_end": 100.0, "dt": longer.dt},
+        "output": {"png_every": 5.0},
+    })  # fmt: skip
+    assert longer.replace(**{"scene.t_end": 10.0}) == base
