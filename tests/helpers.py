@@ -1,4 +1,10 @@
-"""Small scene factories shared by the tests."""
+"""Small scene factories and statistics shared by the tests.
+
+The validation tests' tolerances come from theory (the next term of the pulled-front expansion),
+from the data's own systematic spread (fit windows), or from the ensemble's standard errors
+(`gap_in_se`, `student_k`); one test file per validation script, so that the test run's workers
+share them out.
+"""
 
 from __future__ import annotations
 

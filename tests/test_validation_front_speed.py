@@ -1,9 +1,5 @@
-"""`validation.front_speed` at --quick size, with the checks its data support.
-
-Tolerances come from theory (next term of the pulled-front expansion), from the data's own
-systematic spread (fit windows), or from the ensemble's standard errors. (One file per validation
-script, so that the test run's workers share them out.)
-"""
+"""`validation.front_speed` at --quick size:
+V against C0 for the four models."""
 
 import pytest
 

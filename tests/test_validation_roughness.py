@@ -1,9 +1,5 @@
-"""`validation.roughness` at --quick size, with the checks its data support.
-
-Tolerances come from theory (next term of the pulled-front expansion), from the data's own
-systematic spread (fit windows), or from the ensemble's standard errors. (One file per validation
-script, so that the test run's workers share them out.)
-"""
+"""`validation.roughness` at --quick size:
+the sNBNL roughening transition."""
 
 import math
 
