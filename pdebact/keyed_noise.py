@@ -95,8 +95,8 @@ from numba import njit
 from numpy.typing import ArrayLike
 
 from .kernels import put_minority
-from .noise import _check_dt, _check_field, _demographic_frame, _phi  # shared checks
 from .noise import _check_poisson_range as _check_range
+from .noise import _demographic_frame, _dornic_frame, _phi  # shared
 
 __all__ = [
     "GAMMA_J0",
@@ -379,9 +379,6 @@ def _philox_kernel(ctr, key, out):
 # ----------------------------------------------------------------------------------------------
 # argument checks: dt, fields and out buffers as in pdebact.noise (its helpers); the key, step
 # and global ids here
-
-# a*dt above this makes e^{a dt} overflow for any x of order 1e4 or more; refuse it.
-_MAX_ADT = 700.0
 
 
 def _key(seed) -> tuple[np.uint64, np.uint64]:
@@ -691,50 +688,16 @@ def keyed_dornic(
         Non-integer ``seed``, ``step`` or ``gids``.
     """
     who = "keyed_dornic"
-    dt = _check_dt(dt, who)
-    xa = _check_field(x, "x", who)
-    shape = xa.shape
-    sig = _check_field(sigma, "sigma", who, shape)
-    av = np.asarray(a, dtype=_F64)
-    if np.broadcast_shapes(av.shape, shape) != shape:
-        raise ValueError(f"{who}: a of shape {av.shape} does not broadcast to {shape}")
-    if av.size and not np.isfinite(av).all():
-        raise ValueError(f"{who}: a must be finite")
-    k0, k1 = _key(seed)
-    st = _step(step)
-    gid = _gids(gids, shape, who)
 
-    zero_a = av.size == 0 or not av.any()
-    z = None if zero_a else av * dt
-    if z is not None and z.max() > _MAX_ADT:
-        raise ValueError(f"{who}: a*dt = {z.max():.3g} > {_MAX_ADT:g}, e^(a dt) would overflow")
+    def prepare(shape):
+        k0, k1 = _key(seed)
+        st = _step(step)
+        gid = _gids(gids, shape, who)
+        return lambda active, x_act, s2dt, z_act: _keyed_exact_step(
+            x_act, s2dt, z_act, k0, k1, st, gid[active]
+        )
 
-    out = np.empty(shape, dtype=_F64)
-    if z is None:
-        out[...] = xa
-    else:
-        np.multiply(xa, np.exp(z), out=out)
-
-    active = xa > 0.0
-    if sig.ndim:
-        active &= sig > 0.0
-    elif not sig > 0.0:
-        return out
-    if not active.any():
-        return out
-
-    x_act = xa[active]
-    if sig.ndim:
-        s2dt = np.broadcast_to(sig, shape)[active]
-        s2dt *= s2dt
-        s2dt *= dt
-    else:
-        s2dt = float(sig) ** 2 * dt
-    z_act = None
-    if z is not None:
-        z_act = np.broadcast_to(z, shape)[active] if z.ndim else float(z)
-    out[active] = _keyed_exact_step(x_act, s2dt, z_act, k0, k1, st, gid[active])
-    return out
+    return _dornic_frame(x, sigma, dt, a, who, prepare)
 
 
 def keyed_demographic_step(

@@ -290,21 +290,39 @@ def dornic(
     variate per non-zero Poisson result; elements with ``x == 0`` or ``sigma == 0`` draw nothing
     (an all-zero ``x`` leaves the generator untouched).
     """
-    dt = _check_dt(dt, "dornic")
-    xa = _check_field(x, "x", "dornic")
+
+    def prepare(shape):
+        rng = as_generator(seed)
+        return lambda active, x_act, s2dt, z_act: _exact_step(x_act, s2dt, z_act, rng)
+
+    return _dornic_frame(x, sigma, dt, a, "dornic", prepare)
+
+
+def _dornic_frame(x, sigma, dt: float, a, who: str, prepare) -> np.ndarray:
+    r"""The Dornic step around its random draws, shared by `dornic` and
+    `pdebact.keyed_noise.keyed_dornic`: the argument checks, the deterministic value
+    :math:`x e^{a\,dt}` kept where nothing is drawn, and the active elements (x > 0, σ > 0).
+
+    ``prepare(shape)`` is called once the fields are checked (the caller's own checks: the
+    generator, or the key, step and ids) and returns ``draw(active, x, s2dt, z)``, the new values
+    of the active elements: ``active`` their mask, ``x`` their values, ``s2dt`` = σ² dt (float or
+    array), ``z`` = a dt (None where a = 0 everywhere, float or array).
+    """
+    dt = _check_dt(dt, who)
+    xa = _check_field(x, "x", who)
     shape = xa.shape
-    sig = _check_field(sigma, "sigma", "dornic", shape)
+    sig = _check_field(sigma, "sigma", who, shape)
     av = np.asarray(a, dtype=_F64)
     if np.broadcast_shapes(av.shape, shape) != shape:
-        raise ValueError(f"dornic: a of shape {av.shape} does not broadcast to {shape}")
+        raise ValueError(f"{who}: a of shape {av.shape} does not broadcast to {shape}")
     if av.size and not np.isfinite(av).all():
-        raise ValueError("dornic: a must be finite")
-    rng = as_generator(seed)
+        raise ValueError(f"{who}: a must be finite")
+    draw = prepare(shape)
 
     zero_a = av.size == 0 or not av.any()
     z = None if zero_a else av * dt
     if z is not None and z.max() > _MAX_ADT:
-        raise ValueError(f"dornic: a*dt = {z.max():.3g} > {_MAX_ADT:g}, e^(a dt) would overflow")
+        raise ValueError(f"{who}: a*dt = {z.max():.3g} > {_MAX_ADT:g}, e^(a dt) would overflow")
 
     out = np.empty(shape, dtype=_F64)
     if z is None:
@@ -330,7 +348,7 @@ def dornic(
     z_act = None
     if z is not None:
         z_act = np.broadcast_to(z, shape)[active] if z.ndim else float(z)
-    out[active] = _exact_step(x_act, s2dt, z_act, rng)
+    out[active] = draw(active, x_act, s2dt, z_act)
     return out
 
 
