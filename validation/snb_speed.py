@@ -534,11 +534,40 @@ def analyse(data: Path = DATA, figures: Path = FIGURES) -> list[dict]:
     return rows
 
 
+def _pm(v: float, se: float, digits: int = 3) -> str:
+    return f"{v:.{digits}f}" if math.isnan(se) else f"{v:.{digits}f} ± {se:.{digits}f}"
+
+
+def markdown(data: Path = DATA) -> str:
+    """The tables of ``validation/README.md`` from the committed data: V/v* per series and C0
+    (mean ± SE over members, member count), and σ_h at the end with β per noisy series."""
+    rows, rough = table(data), roughness_table(data)
+    series = [s for s in SERIES if any(r["series"] == s for r in rows)]
+    c0s = sorted({r["C0"] for r in rows})
+    by = {(r["series"], r["C0"]): r for r in rows}
+    out = ["| C0 | " + " | ".join(series) + " |", "|---" * (len(series) + 1) + "|"]
+    for C0 in c0s:
+        cells = []
+        for s_ in series:
+            r = by.get((s_, C0))
+            cells.append("" if r is None else
+                         f"{_pm(r['V_over_vstar'], r['V_over_vstar_se'])} ({r['n']})")  # fmt: skip
+        out.append(f"| {C0:g} | " + " | ".join(cells) + " |")
+    out += ["", "| series | C0 | members | σ_h at the end | σ_h C0^(1/3) | β (second half) |",
+            "|---|---|---|---|---|---|"]  # fmt: skip
+    for r in rough:
+        sig, beta = _pm(r["sigma_end"], r["sigma_end_se"]), _pm(r["beta"], r["beta_se"], 2)
+        out.append(f"| {r['series']} | {r['C0']:g} | {r['n']} | {sig} | "
+                   f"{r['sigma_end_c13']:.3f} | {beta} |")  # fmt: skip
+    return "\n".join(out)
+
+
 def main(argv=None) -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--full", action="store_true", help="run (or resume) every member")
     p.add_argument("--collect", action="store_true", help="copy finished members' data")
     p.add_argument("--analyse", action="store_true", help="table and figure from the data")
+    p.add_argument("--markdown", action="store_true", help="print the README tables")
     p.add_argument("--runs", type=Path, default=Path("runs/snb_speed"), help="member folders")
     p.add_argument("--workers", type=int, default=2)
     p.add_argument("--seeds", type=int, default=None, help="grow the noisy series to N seeds")
@@ -552,6 +581,8 @@ def main(argv=None) -> None:
         print(f"kept {snapshots(a.runs)} snapshot panels in {DATA / 'snapshots.npz'}")
     if a.analyse:
         analyse()
+    if a.markdown:
+        print(markdown())
 
 
 if __name__ == "__main__":
