@@ -237,7 +237,12 @@ def _main(args: argparse.Namespace) -> int:
     except DivergenceError as exc:
         if args.debug:
             raise
-        msg = f"pdebact: diverged: {exc} (the last good checkpoint is kept)"
+        kept = getattr(exc, "checkpoint_t", None)
+        msg = f"pdebact: diverged: {exc} " + (
+            "(no checkpoint had been written yet)"
+            if kept is None
+            else f"(the last good checkpoint, at t = {kept:.6g}, is kept)"
+        )
         return _fail(3, msg, exc)
     except RunInterrupted as exc:
         return _fail(130, f"pdebact: {exc}", exc)

@@ -36,7 +36,7 @@ from typing import Any
 import numpy as np
 
 from .builder import build
-from .errors import SceneError, SolverError
+from .errors import DivergenceError, SceneError, SolverError
 from .guard import Guard
 from .observables import ContinuumSampler, bacteria_fraction
 from .pictures import save_colony_png, save_fraction_png, save_run_plot
@@ -403,6 +403,12 @@ class _Run:
                 np.savez(fh, **arrays)
         self.timings["write"] += time.perf_counter() - t1
 
+    def kept_checkpoint_t(self) -> float | None:
+        """The time of the checkpoint the run folder holds, None if there is none."""
+        if self.out_dir is None or not (self.out_dir / CHECKPOINT).is_file():
+            return None
+        return float(self.last_checkpoint_t)
+
     # -------------------------------------------------------------- loop
 
     def interrupted(self) -> RunInterrupted:
@@ -551,6 +557,9 @@ def run(
         r.open_vtk()
         r.sample()
         r.loop()
+    except DivergenceError as exc:
+        exc.checkpoint_t = r.kept_checkpoint_t()
+        raise
     finally:
         r.close()
     return r.finish(t_start)
@@ -629,6 +638,9 @@ def resume(out: str | os.PathLike, progress: bool | None = None) -> RunResult:
             r.csv = CsvWriter(csv_path, r.sampler.columns, append=True)
         r.open_vtk(resume=True)
         r.loop()
+    except DivergenceError as exc:
+        exc.checkpoint_t = r.kept_checkpoint_t()
+        raise
     finally:
         r.close()
     return r.finish(t_start)

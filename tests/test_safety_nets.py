@@ -102,9 +102,23 @@ def test_solver_stopped_early_ends_the_run_with_exit_3(tmp_path, monkeypatch, ca
     assert msg.startswith("pdebact: diverged: the c solve did not converge")
     assert "residual" in msg and "of the initial after 1 iterations" in msg
     assert "solver.max_iterations" in msg and "at t = 1.1" in msg
-    assert msg.endswith("(the last good checkpoint is kept)")
+    assert msg.endswith("(the last good checkpoint, at t = 1, is kept)")
     monkeypatch.undo()
     _kept_and_resumed(out, ref, 1.0)
+
+
+def test_a_failure_before_the_first_checkpoint_says_none_is_kept(tmp_path, monkeypatch, capsys):
+    scene = _scene(tmp_path, **{"output.checkpoint_every": 1.0})
+
+    def poison(model):
+        model._rb[3] = np.nan
+
+    _fault_after(monkeypatch, 0.3, poison)
+    out = tmp_path / "r"
+    code, err = _run_cli(capsys, "run", str(scene), "--out", str(out))
+    assert code == 3
+    assert err.strip().endswith("(no checkpoint had been written yet)"), err
+    assert not (out / "checkpoint.npz").exists()
 
 
 def test_pcg_limit_is_a_solver_error_not_a_traceback():
