@@ -32,6 +32,47 @@ a |k − 1| beyond what the solve's residual allows ends the run too.
    are retired and far-field rows added at the top (`pdebact.window`); the noise of step 1 is
    keyed by the lab-frame cell.
 
+**Second order** (``solver.time_order = 2``). Steps 1-3 are a Lie splitting, first order in
+time with a large constant (the ρ_B error near a front is ≈ 0.2·Δt at the paper's parameters).
+The second-order step is a Strang splitting of reaction R and diffusion D around the same
+implicit solves:
+
+1. **noise** over Δt/2 (with the noise effect; keyed by 2 × step);
+2. **reaction** over Δt/2, exact: in every cell :math:`\rho_B' = \gamma\rho_B c`,
+   :math:`c' = -\gamma\rho_B c` conserve :math:`s = \rho_B + c`, so
+   :math:`\rho_B \leftarrow s\rho_B/(cq + \rho_B)`, :math:`c \leftarrow s\,cq/(cq + \rho_B)`,
+   :math:`q = e^{-\gamma s\Delta t/2}` (`pdebact.kernels.logistic_transfer`): both ≥ 0 for any
+   Δt, c is never driven below 0, :math:`\rho_B + c` is kept per cell to a few ε;
+3. **diffusion** over Δt by the two-stage L-stable SDIRK2, :math:`\gamma_s = 1 - 1/\sqrt2`:
+   :math:`(1 - \gamma_s\Delta t L)U_1 = f`, :math:`(1 - \gamma_s\Delta t L)U_2 = f + (1 +
+   \sqrt2)(U_1 - f)`, f ← U_2, for c (:math:`L = D\nabla^2`) and then for ρ_B (:math:`D_B\nabla^2`,
+   or :math:`D_B\nabla\cdot(\max(c,0)_{face}\nabla)` with c at the same stage: :math:`U_1` of c
+   in ρ_B's first stage, :math:`U_2` in its second, which is SDIRK2 applied to the pair, since
+   c's diffusion does not depend on ρ_B). Each stage is one backward-Euler solve of the kind
+   steps 2-3 make (same operator, step :math:`\gamma_s\Delta t`, no sink or source: with
+   constant coefficients the direct solve, factorised once), followed by the same clip,
+   restore of Σf and fix-up record;
+4. **reaction** over Δt/2, exact; 5. **noise** over Δt/2 (keyed by 2 × step + 1).
+
+Why this scheme. Each sub-flow is second order (the reaction exact, SDIRK2 of local error
+O(Δt³)) and the composition is symmetric, so the step is second order (tests: the observed
+order on a strip, the exact reaction and the exact amplification factor
+:math:`R(z) = (1 + (1 - 2\gamma_s)z)/(1 - \gamma_s z)^2`, :math:`z = -\Delta t\lambda`, of a
+cosine mode). L-stability (:math:`R(-\infty) = 0`) matters for the nutrient, whose
+:math:`D\Delta t/\Delta x^2` is ≫ 1 at the paper's steps: Crank–Nicolson (or the implicit
+midpoint rule, or a trapezoidal first stage as in TR-BDF2) would keep its grid-scale modes at
+an amplification ≈ −1. Local extrapolation of the first-order step costs three steps per step,
+BDF2 needs the previous step (state beyond the fields). Taking the reaction out of the solves
+also makes the nutrient's solve a constant-coefficient one (direct instead of preconditioned
+CG). No second-order linear scheme is non-negative for every Δt (Bolley–Crouzeix): here the
+reaction and the first SDIRK2 stage (a non-negative right-hand side, an M-matrix) are, but the
+second stage's right-hand side :math:`(1 + \sqrt2)U_1 - \sqrt2 f` can be negative where the
+first stage lowered f by more than 41 % (a sharp local maximum; sufficient for ≥ 0 is
+:math:`(\sqrt2 - 1)\Delta t\,\max_P \sum_{faces}\Gamma_f/h_f^2 \le 1`). A second-stage result
+negative by more than the solve's round-off ends the run with a `SolverError` naming
+``scene.dt`` and ``solver.time_order``: it is never clipped silently. With noise, the noise's
+half steps are placed symmetrically around the deterministic step.
+
 With ``solver.backend = "petsc"`` the grid is split over the MPI ranks (FiPy's PETSc suite):
 each rank holds and steps its slab of rows plus two ghost rows, the totals of steps 2–3 are sums
 over the owned cells of all ranks, and the keyed noise gives a ghost the same draw as its owner,
@@ -48,6 +89,7 @@ import numpy as np
 
 from . import fvm, kernels, stepping
 from .backends import choose_backend, choose_linear_method  # noqa: F401 (re-exported)
+from .errors import SolverError
 from .guard import FixUpLog
 from .keyed_noise import keyed_demographic_step
 from .mpi import SerialComm, world
@@ -73,6 +115,9 @@ def initial_fields(
 
 
 _EMPTY = np.empty(0)  # "no weights" for `kernels.clip_sum`
+_SDIRK_GAMMA = 1.0 - 1.0 / np.sqrt(2.0)  # the L-stable two-stage SDIRK2 (`ContinuumModel._sdirk2`)
+_SDIRK_R = (1.0 - _SDIRK_GAMMA) / _SDIRK_GAMMA  # = 1 + √2
+_FIELD_NAMES = {"c": "c", "rho_b": "rho_B"}
 
 
 class WholeGrid:
@@ -208,6 +253,9 @@ class ContinuumModel:
         for term in spec.terms["c"]:
             if isinstance(term, Consumption):
                 self.gamma = term.rate
+        #: 1: the Lie step (module docstring, steps 1-3); 2: the Strang step (`step`)
+        self.time_order = int(scene.solver.get("time_order", 1))
+        self._stage: dict[str, tuple[np.ndarray, np.ndarray]] = {}  # SDIRK2 work arrays
         self.equations: dict[str, Any] = {}
         self.fixup = FixUpLog()  # what the mass fix-up after each solve did (`_fix_up`)
         if self.backend == "spectral":
@@ -228,24 +276,26 @@ class ContinuumModel:
         from .spectral import SpectralEquation
 
         tol, maxit = self.scene.solver.tolerance, self.scene.solver.max_iterations
+        split = self.time_order == 2  # diffusion only: the reaction is its own exact sub-step
         c_diff = [t for t in spec.terms["c"] if isinstance(t, Diffusion)]
-        if spec.terms["c"]:
+        if spec.terms["c"] and not (split and not c_diff):
             self.equations["c"] = SpectralEquation(
                 self.grid,
                 diffusion=c_diff[0].coeff if c_diff else None,
-                sink=self._nutrient_sink if self.gamma > 0 else None,
+                sink=self._nutrient_sink if self.gamma > 0 and not split else None,
                 tolerance=tol, max_iterations=maxit, name="c",
             )  # fmt: skip
         b_diff = [t for t in spec.terms["rho_b"] if isinstance(t, Diffusion)]
-        if spec.terms["rho_b"]:
+        if spec.terms["rho_b"] and not (split and not b_diff):
             weight = None
             if b_diff and b_diff[0].weight is not None:
                 weight = self._bacteria_weight
+            has_source = spec.has("rho_b", Transfer) and not split
             self.equations["rho_b"] = SpectralEquation(
                 self.grid,
                 diffusion=b_diff[0].coeff if b_diff else None,
                 weight=weight,
-                source=(lambda: self._transfer) if spec.has("rho_b", Transfer) else None,
+                source=(lambda: self._transfer) if has_source else None,
                 tolerance=tol, max_iterations=maxit, name="rho_B",
             )  # fmt: skip
 
@@ -273,18 +323,19 @@ class ContinuumModel:
             fvm.set_values(c_var, self._cc)
             fvm.set_values(tr_var, self._transfer)
 
+        split = self.time_order == 2  # diffusion only: the reaction is its own exact sub-step
         c_diff = [t for t in spec.terms["c"] if isinstance(t, Diffusion)]
-        if spec.terms["c"]:
+        if spec.terms["c"] and not (split and not c_diff):
             eq = fvm.ImplicitEquation(
                 c_var,
                 diffusion=c_diff[0].coeff if c_diff else None,
-                sink=self.gamma * rb_var if self.gamma > 0 else None,
+                sink=self.gamma * rb_var if self.gamma > 0 and not split else None,
                 solver=solver,
             )
             self.equations["c"] = fvm.FipyEquation(eq, sync)
         b_diff = [t for t in spec.terms["rho_b"] if isinstance(t, Diffusion)]
-        has_transfer = spec.has("rho_b", Transfer)
-        if spec.terms["rho_b"]:
+        has_transfer = spec.has("rho_b", Transfer) and not split
+        if spec.terms["rho_b"] and not (split and not b_diff):
             coeff = None
             if b_diff:
                 term = b_diff[0]
@@ -400,16 +451,34 @@ class ContinuumModel:
 
     def step(self, dt: float) -> None:
         """Advance the fields by one step of length ``dt`` (order in the module docstring)."""
-        rb, cc, block = self._rb, self._cc, self.block
+        if self.time_order == 2:
+            self._noise(0.5 * dt, 2 * self.steps)
+            self._strang(dt)
+            self._noise(0.5 * dt, 2 * self.steps + 1)
+        else:
+            self._noise(dt, self.steps)
+            self._lie(dt)
+        self.t += dt
+        self.steps += 1
+        if self.window is not None:
+            self.window.update(self._rb, self._cc, self.t)
+
+    def _noise(self, dt: float, key: int) -> None:
+        """The Dornic noise step over ``dt`` (nothing in a mean-field model); ``key`` keys the
+        draws of the keyed generator (the step number, or twice it plus the half step)."""
+        rb, cc = self._rb, self._cc
         if self._rng is not None:
             demographic_step(rb, cc, self.noise_sigma, dt, self._rng, out=(rb, cc))
         elif self._noise_key is not None:
-            gids = block.gids if self.window is None else self.window.gids
+            gids = self.block.gids if self.window is None else self.window.gids
             keyed_demographic_step(
-                rb, cc, self.noise_sigma, dt, seed=self._noise_key, step=self.steps,
+                rb, cc, self.noise_sigma, dt, seed=self._noise_key, step=key,
                 gids=gids, out=(rb, cc),
             )  # fmt: skip
 
+    def _lie(self, dt: float) -> None:
+        """The deterministic part of the first-order step (module docstring, steps 2-3)."""
+        rb, cc, block = self._rb, self._cc, self.block
         gain_total = None  # Σ Δt·T, what the nutrient lost to the bacteria
         if "c" in self.equations:
             c_old_total = block.total(cc)
@@ -439,10 +508,87 @@ class ContinuumModel:
                 self._fix_up("rho_b", raw, target / total, target)
                 kernels.scale(rb_new, target / total)
             self._rb = rb_new
-        self.t += dt
-        self.steps += 1
-        if self.window is not None:
-            self.window.update(self._rb, self._cc, self.t)
+
+    def _strang(self, dt: float) -> None:
+        r"""The deterministic part of the second-order step: reaction over dt/2 (exact), diffusion
+        over dt (SDIRK2; c first, so that ρ_B's stages see c's stage values as their weight),
+        reaction over dt/2 (module docstring, "Second order")."""
+        if self.gamma > 0:
+            kernels.logistic_transfer(self._rb, self._cc, 0.5 * dt * self.gamma)
+        c1 = c2 = self._cc
+        if "c" in self.equations:
+            c1, c2 = self._sdirk2("c", self._cc, dt)
+        if "rho_b" in self.equations:
+            self._sdirk2("rho_b", self._rb, dt, weights=(c1, c2))
+        self._cc = c2
+        if self.gamma > 0:
+            kernels.logistic_transfer(self._rb, self._cc, 0.5 * dt * self.gamma)
+
+    def _sdirk2(self, name: str, f: np.ndarray, dt: float, weights=None):
+        r"""Diffuse ``f`` over ``dt`` by the two-stage L-stable SDIRK2 (γ = 1 − 1/√2):
+        :math:`(1 - \gamma\Delta t L)U_1 = f`, :math:`(1 - \gamma\Delta t L)U_2 = f + r(U_1 - f)`,
+        :math:`r = (1 - \gamma)/\gamma = 1 + \sqrt2`; returns (U_1, U_2) and makes U_2 the field.
+
+        ``weights`` (ρ_B of NBNL): the nutrient at the two stages, set as the weight of the
+        diffusion before each stage. After each stage the total is restored to Σf (the clip and
+        rescale of the first-order step, recorded in `fixup`); the second stage's right-hand
+        side may be negative, so a result negative by more than round-off is reported
+        (`pdebact.errors.SolverError`), never clipped.
+        """
+        h = _SDIRK_GAMMA * dt
+        if name not in self._stage or self._stage[name][0].shape != f.shape:
+            self._stage[name] = (np.empty_like(f), np.empty_like(f))
+        u1, rhs = self._stage[name]
+        target = self.block.total(f)
+        if weights is not None:
+            self._cc = weights[0]
+        u1 = self._stage_solve(name, f, h, u1)
+        self._restore(name, u1, target)
+        kernels.extrapolate(f, u1, _SDIRK_R, rhs)
+        if weights is not None:
+            self._cc = weights[1]
+        spare = self._spare.get(name)
+        if spare is None or spare.shape != f.shape:
+            spare = np.empty_like(f)
+        u2 = self._stage_solve(name, rhs, h, spare)
+        self._restore(name, u2, target, second_stage=True)
+        self._spare[name] = f  # the old field's array is the next step's output
+        if name == "c":
+            self._cc = u2
+        else:
+            self._rb = u2
+        return u1, u2
+
+    def _stage_solve(self, name: str, b: np.ndarray, dt: float, out: np.ndarray) -> np.ndarray:
+        """One backward-Euler solve of ``name``'s equation from ``b`` (into ``out`` on the
+        spectral layer; FiPy returns a new array)."""
+        eq = self.equations[name]
+        if self.backend != "spectral":
+            return eq.solve(b, dt)
+        return eq.solve(b, dt, out=out)
+
+    def _restore(self, name: str, f: np.ndarray, target: float, second_stage=False) -> None:
+        """Clip f's negatives, rescale its total to ``target`` and record it (`_fix_up`); after
+        a second SDIRK2 stage, first refuse negatives beyond what the solve's round-off and
+        residual allow (half its `pdebact.guard.SolveReport.mass_budget`: the clip's share)."""
+        block = self.block
+        raw = block.weighted_total(f, _EMPTY, 0.0)
+        total = block.clip_sum(f, _EMPTY, 0.0)
+        if second_stage and target > 0.0:
+            report = self.equations[name].report
+            clipped = (total - raw) / target
+            allowed = 0.5 * report.mass_budget if report is not None else 0.0
+            if clipped > allowed:
+                raise SolverError(
+                    _FIELD_NAMES[name],
+                    f"of the second-order step (solver.time_order = 2) left {clipped:.3g} of "
+                    f"the total negative, more than its round-off allows ({allowed:.3g})",
+                    "rerun with a smaller scene.dt, or solver.time_order = 1 (non-negative "
+                    "for any dt)",
+                )
+        if total > 0.0 and target > 0.0:
+            self._fix_up(name, raw, target / total, target)
+            kernels.scale(f, target / total)
 
     def _fix_up(self, name: str, raw: float, k: float, target: float) -> None:
         """Record the fix-up of one solve's result (its raw total, the rescale k after the clip,

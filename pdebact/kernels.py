@@ -46,6 +46,8 @@ key_caches_by_sources(os.path.dirname(os.path.abspath(__file__)))
 __all__ = [
     "add_scaled",
     "apply_operator",
+    "extrapolate",
+    "logistic_transfer",
     "clip_sum",
     "demographic",
     "dot",
@@ -350,6 +352,37 @@ def add_scaled(a, alpha, b, out):
     """out = a + alpha·b (the right-hand side f_old + dt s)."""
     for i in range(a.size):
         out[i] = a[i] + alpha * b[i]
+
+
+@njit(cache=True)
+def extrapolate(a, b, r, out):
+    """out = a + r·(b − a) (the second stage's right-hand side of SDIRK2)."""
+    for i in range(a.size):
+        out[i] = a[i] + r * (b[i] - a[i])
+
+
+@njit(cache=True)
+def logistic_transfer(rb, cc, rate_tau):
+    r"""The exact flow of :math:`\rho_B' = \gamma\rho_B c`, :math:`c' = -\gamma\rho_B c` over a time
+    τ in every cell (in place; ``rate_tau`` = γτ).
+
+    With :math:`s = \rho_B + c` (constant) and :math:`q = e^{-\gamma s\tau}`:
+    :math:`\rho_B(\tau) = s\rho_B/(cq + \rho_B)`, :math:`c(\tau) = s\,cq/(cq + \rho_B)`, both
+    ≥ 0 and with componentwise relative accuracy (no differences are taken, no overflow for any
+    τ); their sum is s to a few ε. A cell with ρ_B ≤ 0 or c ≤ 0 is a fixed point (unchanged).
+    The reference is the closed form :math:`\rho_B(\tau) = s\rho_B e^{\gamma s\tau}/(c +
+    \rho_B e^{\gamma s\tau})` evaluated in numpy (`tests/test_kernels.py`).
+    """
+    for i in range(rb.size):
+        r = rb[i]
+        c = cc[i]
+        if r <= 0.0 or c <= 0.0:
+            continue
+        s = r + c
+        cq = c * math.exp(-rate_tau * s)
+        den = cq + r
+        rb[i] = s * (r / den)
+        cc[i] = s * (cq / den)
 
 
 @njit(cache=True)

@@ -30,8 +30,8 @@ class Param:
         Value used when the key is absent; `REQUIRED` makes the key mandatory.
     bound : {None, "positive", "nonnegative", "fraction"}
         ``"positive"``: > 0; ``"nonnegative"``: >= 0; ``"fraction"``: in (0, 1).
-    choices : tuple of str, optional
-        Allowed values of a string key.
+    choices : tuple of str or int, optional
+        Allowed values of a string or integer key.
     doc : str
         One line for the documentation, with units.
     """
@@ -39,7 +39,7 @@ class Param:
     type: str
     default: Any = REQUIRED
     bound: str | None = None
-    choices: tuple[str, ...] | None = None
+    choices: tuple[Any, ...] | None = None
     doc: str = ""
 
 
@@ -63,6 +63,9 @@ def _check_number(key: str, p: Param, value: Any) -> float | int:
         raise SceneError(key, f"must be zero or positive, got {value!r}")
     if p.bound == "fraction" and not 0 < value < 1:
         raise SceneError(key, f"must lie strictly between 0 and 1, got {value!r}")
+    if p.choices is not None and value not in p.choices:
+        options = ", ".join(str(c) for c in p.choices)
+        raise SceneError(key, f"must be one of {options}, got {value!r}")
     return value
 
 

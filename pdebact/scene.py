@@ -61,6 +61,12 @@ SOLVER_SCHEMA = {
         "float", default=1e-10, bound="fraction", doc="CG: residual / initial residual"
     ),
     "max_iterations": Param("int", default=5000, bound="positive", doc="iterations per solve"),
+    "time_order": Param(
+        "int",
+        default=1,
+        choices=(1, 2),
+        doc="continuum step: 1 (Lie splitting, ≥ 0 for any dt) or 2 (Strang, SDIRK2 diffusion)",
+    ),
 }
 
 CONTINUUM_DOMAIN = {
@@ -421,6 +427,8 @@ def scene_from_dict(
                 "solver.backend",
                 '"petsc" splits continuum scenes over MPI ranks; agent scenes run in one process',
             )
+        if solver["time_order"] != 1:
+            raise SceneError("solver.time_order", "applies to continuum scenes only (keep 1)")
         _check_agents(domain, initial, effects, float(dt), raw.get("initial", {}))
 
     return Scene(

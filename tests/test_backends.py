@@ -39,11 +39,14 @@ def bent_fields(model, C0: float) -> tuple[np.ndarray, np.ndarray]:
     return rho_b, c
 
 
+@pytest.mark.parametrize("time_order", [1, 2])
 @pytest.mark.parametrize("boundary", ["neumann", "periodic-x"])
 @pytest.mark.parametrize("name", list(MODELS))
-def test_spectral_step_equals_fipy_step(name, boundary):
+def test_spectral_step_equals_fipy_step(name, boundary, time_order):
+    """Both layers, both time orders (``solver.time_order = 2``: the Strang step with SDIRK2
+    diffusion, whose stage solves each layer makes with its own equations)."""
     nonlinear, noisy = MODELS[name]
-    kw = {"domain.boundary": boundary, "solver.tolerance": 1e-12}
+    kw = {"domain.boundary": boundary, "solver.tolerance": 1e-12, "solver.time_order": time_order}
     eff = _effects(nonlinear, noisy)
     ref_kw = {**kw, "solver.backend": "fipy", "solver.method": "lu"}
     ref = pdebact.build(small_scene(eff, n=24, C0=2.0, **ref_kw))

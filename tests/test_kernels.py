@@ -68,6 +68,43 @@ def test_scale_and_scale_gain():
     assert_array_equal(got, ref)
 
 
+def test_extrapolate():
+    rng = np.random.default_rng(2)
+    a, b = rng.random(1001), rng.random(1001)
+    out = np.empty_like(a)
+    K.extrapolate(a, b, 1.0 + math.sqrt(2.0), out)
+    assert_array_equal(out, a + (1.0 + math.sqrt(2.0)) * (b - a))
+
+
+def test_logistic_transfer_is_the_closed_form():
+    r"""The exact flow of ρ' = γρc, c' = −γρc against the textbook closed form
+    :math:`\rho(\tau) = s\rho e^{\gamma s\tau}/(c + \rho e^{\gamma s\tau})`, c = s − ρ (in numpy,
+    for moderate values; the kernel's form is the same divided by :math:`e^{\gamma s\tau}`, so
+    a few ε apart), plus the edge cases: ρ or c zero (fixed points), tiny ρ (relative accuracy
+    ahead of a front), a huge step (all nutrient consumed, no overflow)."""
+    rng = np.random.default_rng(3)
+    rb, cc = rng.random(2000), rng.random(2000)
+    rb[:3], cc[3:6] = 0.0, 0.0
+    g = 0.37
+    s = rb + cc
+    E = np.exp(g * s)
+    ref_r = s * rb * E / (cc + rb * E)
+    ref_c = s * cc / (cc + rb * E)
+    r, c = rb.copy(), cc.copy()
+    K.logistic_transfer(r, c, g)
+    assert_allclose(r, ref_r, rtol=1e-14)
+    assert_allclose(c, ref_c, rtol=1e-14)
+    assert_array_equal(r[:6], rb[:6])  # fixed points: unchanged
+    assert_array_equal(c[:6], cc[:6])
+    assert np.abs(r + c - s).max() <= 4 * np.finfo(float).eps * s.max()
+    tiny = np.array([1e-280]), np.array([1.0])
+    K.logistic_transfer(*tiny, 0.5)
+    assert tiny[0][0] == pytest.approx(1e-280 * math.exp(0.5 * (1.0 + 1e-280)), rel=1e-14)
+    huge = np.array([0.5]), np.array([0.5])
+    K.logistic_transfer(*huge, 1e6)
+    assert huge[0][0] == 1.0 and huge[1][0] == 0.0
+
+
 def test_row_means():
     a = np.random.default_rng(2).random(37 * 11)
     assert_allclose(K.row_means(a, 11), a.reshape(37, 11).mean(axis=1), rtol=1e-14)

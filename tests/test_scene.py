@@ -110,6 +110,8 @@ def _refusal(overrides=None, drop=None, data=None):
         ({"initial.b": 5.0}, "initial.b", "inside the domain"),
         ({"domain.nx": 200000, "domain.ny": 200000}, "domain", "GiB"),
         ({"solver.tolerance": 2.0}, "solver.tolerance", "between 0 and 1"),
+        ({"solver.time_order": 3}, "solver.time_order", "must be one of 1, 2, got 3"),
+        ({"solver.time_order": "2"}, "solver.time_order", "integer"),
         ({"bogus.x": 1}, "bogus", "unknown key"),
     ],
 )

@@ -1,0 +1,211 @@
+"""The second-order continuum step (``solver.time_order = 2``): its order, exact results, mass,
+positivity, and the refusal of what it cannot do.
+
+The step is a Strang splitting (reaction over dt/2, exact; diffusion over dt by the L-stable
+SDIRK2; reaction over dt/2); see `pdebact.continuum`.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+import pdebact
+from pdebact.errors import SceneError, SolverError
+from tests.helpers import small_scene, strip_scene
+
+GAMMA_S = 1.0 - 1.0 / math.sqrt(2.0)
+
+
+def _strip(order: int, dt: float, t_end: float = 1.0, nonlinear: bool = False, **extra):
+    """A planar front in a strip of 4 columns (1 for NBNL: the mean-field nonlinear
+    diffusion of more columns is solved by FiPy's LU, slow), 100 rows (dx = 0.02)."""
+    return strip_scene(
+        D_B=5e-2 if nonlinear else 5e-3, D=0.1, dx=0.02, Ly=2.0, b=0.5, nx=1 if nonlinear else 4,
+        dt=dt,
+        t_end=t_end, nonlinear=nonlinear, every=t_end,
+        **{"solver.time_order": order, **extra},
+    )  # fmt: skip
+
+
+def _run(scene) -> np.ndarray:
+    m = pdebact.build(scene)
+    m.advance(scene.t_end)
+    return m.rho_b
+
+
+@pytest.mark.parametrize("nonlinear", [False, True])
+@pytest.mark.parametrize("order", [1, 2])
+def test_observed_order(order, nonlinear):
+    r"""The ρ_B error against a reference at dt/64 falls by 2^p when dt halves.
+
+    With :math:`e(h) = C h^p (1 + \kappa h + O(h^2))` the observed order of the pair (h, h/2) is
+    :math:`p_{obs} = \log_2(e(h)/e(h/2)) = p + \kappa h/(2\ln 2) + O(h^2)`: its deviation from p
+    is first order in h, so it halves from the pair (h, h/2) to (h/2, h/4), and the extrapolated
+    order :math:`2p_{obs}(h/2) - p_{obs}(h)` is p + O(h²). The reference's own error is taken out
+    for p = 1 (measured :math:`|u_h - u_{ref}| = C(h - h_{ref})`, so e(h) is that times
+    h/(h − h_ref)); for p = 2 it is (1/16)² of e(h/4) and left in.
+
+    Measured (h = 0.1, 0.05, 0.025): p = 1: 0.97, 0.99 (NB), 0.96, 0.98 (NBNL), extrapolated
+    1.00, 0.99; p = 2: 1.86, 1.92 and 1.87, 1.92, extrapolated 1.99, 1.96. Asserted: the finer
+    pair within 0.15 of p, its deviation smaller than the coarser pair's (the O(h) term shrinks)
+    unless both are within 0.05, and the extrapolated order within 0.08 of p (what is left is
+    the O(h²) term: its share of the finer pair's deviation, a quarter of the coarser one's
+    O(h²) part).
+    """
+    dts = (0.1, 0.05, 0.025)
+    ref = _run(_strip(order, dts[0] / 64, nonlinear=nonlinear))
+    err = []
+    for dt in dts:
+        err.append(np.abs(_run(_strip(order, dt, nonlinear=nonlinear)) - ref).max())
+    if order == 1:  # take the reference's error out: e(h) = C h
+        err = [e * (dt / (dt - dts[0] / 64)) for e, dt in zip(err, dts, strict=True)]
+    p1, p2 = math.log2(err[0] / err[1]), math.log2(err[1] / err[2])
+    assert abs(p2 - order) <= 0.15, (p1, p2)
+    assert abs(p2 - order) < abs(p1 - order) or max(abs(p1 - order), abs(p2 - order)) < 0.05
+    assert abs(2 * p2 - p1 - order) <= 0.08, (p1, p2)
+
+
+def test_second_order_is_more_accurate_at_the_default_step():
+    """At dt = 0.05 the second-order step's ρ_B error is ≥ 10× below the first-order one's
+    (measured 18×): the point of the scheme is its constant, not only its order."""
+    ref = _run(_strip(2, 0.05 / 64))
+    e1 = np.abs(_run(_strip(1, 0.05)) - ref).max()
+    e2 = np.abs(_run(_strip(2, 0.05)) - ref).max()
+    assert e2 * 10 < e1
+
+
+@pytest.mark.parametrize("order", [1, 2])
+def test_uniform_reaction_is_exact(order):
+    r"""Uniform fields: diffusion does nothing, and ρ_B' = γρ_B c, c' = −γρ_B c is the logistic
+    :math:`\rho_B(t) = s\rho_0 e^{\gamma st}/(c_0 + \rho_0 e^{\gamma st})`, s = ρ_0 + c_0.
+
+    Order 2 solves it exactly (its reaction sub-steps are the exact flow; the diffusion solves of
+    a uniform field return it to round-off): 1e-13 after 40 steps of a few ε each. Order 1 is
+    its own exact recurrence, :math:`c_{n+1} = c_n/(1 + \Delta t\gamma\rho_n)`,
+    :math:`\rho_{n+1} = \rho_n + \Delta t\gamma\rho_n c_{n+1}`, and is off the logistic by
+    O(dt).
+    """
+    gamma, dt, n = 1.3, 0.1, 40
+    eff = {
+        "nutrient_diffusion": {"D": 0.1},
+        "bacteria_diffusion": {"D_B": 5e-3},
+        "growth": {"gamma": gamma},
+    }
+    m = pdebact.build(small_scene(eff, n=8, dt=dt, t_end=n * dt, **{"solver.time_order": order}))
+    r0, c0 = 0.01, 0.9
+    m.set_fields(np.full(64, r0), np.full(64, c0))
+    for _ in range(n):
+        m.step(dt)
+    s, E = r0 + c0, math.exp(gamma * (r0 + c0) * n * dt)
+    exact_r = s * r0 * E / (c0 + r0 * E)
+    exact_c = s * c0 / (c0 + r0 * E)
+    if order == 2:
+        np.testing.assert_allclose(m.rho_b, exact_r, rtol=1e-13)
+        np.testing.assert_allclose(m.c, exact_c, rtol=1e-13)
+    else:
+        r, c = r0, c0
+        for _ in range(n):
+            c = c / (1 + dt * gamma * r)
+            r = r + dt * gamma * r * c
+        np.testing.assert_allclose(m.rho_b, r, rtol=1e-13)
+        np.testing.assert_allclose(m.c, c, rtol=1e-13)
+        assert abs(r - exact_r) > 1e-3  # first order: visibly off the logistic at dt = 0.1
+
+
+@pytest.mark.parametrize("backend", ["spectral", "fipy"])
+@pytest.mark.parametrize("order", [1, 2])
+def test_cosine_mode_amplification_is_exact(order, backend):
+    r"""Pure diffusion (no growth) of a cosine mode of the no-flux grid: it is an eigenvector of
+    the 5-point operator with :math:`\lambda = 4\sin^2(\pi m/2n)/h^2`, so after N steps its
+    amplitude is exactly :math:`R(z)^N`, :math:`z = -\Delta t D\lambda`, with
+    :math:`R(z) = 1/(1 - z)` (backward Euler, order 1) or
+    :math:`R(z) = (1 + (1 - 2\gamma_s)z)/(1 - \gamma_s z)^2` (SDIRK2, order 2).
+
+    Both fields, at D dt/h² = 12.5 (c: stiff, R < 0 for order 2) and 0.125 (ρ_B). Tolerance:
+    round-off of N direct solves, 1e-12 of the mode's amplitude.
+    """
+    n, L, dt, N = 16, 1.0, 0.05, 6
+    h = L / n
+    D, D_B = 12.5 * h**2 / dt, 0.125 * h**2 / dt
+    eff = {"nutrient_diffusion": {"D": D}, "bacteria_diffusion": {"D_B": D_B}}
+    kw = {"solver.time_order": order, "solver.backend": backend}
+    if backend == "fipy":
+        kw["solver.method"] = "lu"
+    m = pdebact.build(small_scene(eff, n=n, L=L, dt=dt, t_end=N * dt, **kw))
+    y = np.repeat(m.grid.y_centres(), n)
+    x = np.tile(m.grid.x_centres(), n)
+    mode_c = np.cos(3 * np.pi * y / L)  # m = 3 along y
+    mode_b = np.cos(2 * np.pi * x / L) * np.cos(np.pi * y / L)  # (2, 1)
+    m.set_fields(1.0 + 0.5 * mode_b, 1.0 + 0.5 * mode_c)
+    for _ in range(N):
+        m.step(dt)
+
+    def R(z):
+        if order == 1:
+            return 1.0 / (1.0 - z)
+        return (1.0 + (1.0 - 2.0 * GAMMA_S) * z) / (1.0 - GAMMA_S * z) ** 2
+
+    def lam(k):
+        return 4.0 * math.sin(math.pi * k / (2 * n)) ** 2 / h**2
+
+    g_c = R(-dt * D * lam(3)) ** N
+    g_b = R(-dt * D_B * (lam(2) + lam(1))) ** N
+    if order == 2:
+        assert R(-dt * D * lam(3)) < 0  # the stiff mode changes sign: not a trivial check
+    np.testing.assert_allclose(m.c, 1.0 + 0.5 * g_c * mode_c, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(m.rho_b, 1.0 + 0.5 * g_b * mode_b, rtol=0, atol=1e-12)
+
+
+@pytest.mark.parametrize("model", ["NB", "NBNL", "sNB"])
+def test_mass_and_positivity_at_the_papers_parameters_and_a_large_step(model):
+    """D_B = 5e-4 (D_B c for NBNL), D = 0.1, γ = C0 = 1, a = 20, dx = 0.02, dt = 0.2
+    (D dt/dx² = 50): 100 steps from the paper's initial front. Σ(ρ_B + c) to round-off (1e-13),
+    both fields ≥ 0, no second-stage negatives (the run would raise), and the fix-up within its
+    budget."""
+    noise = 0.05 if model == "sNB" else None
+    sc = strip_scene(
+        D_B=5e-4, D=0.1, dx=0.02, Ly=4.0, b=0.5, nx=1 if model == "NBNL" else 8, dt=0.2,
+        t_end=20.0, every=20.0,
+        nonlinear=model == "NBNL", noise=noise,
+        **{"solver.time_order": 2},
+    )  # fmt: skip
+    m = pdebact.build(sc)
+    m0 = (m.rho_b + m.c).sum()
+    for _ in range(100):
+        m.step(0.2)
+        assert m.rho_b.min() >= 0.0 and m.c.min() >= 0.0
+    assert abs((m.rho_b + m.c).sum() - m0) <= 1e-13 * m0
+    assert m.rho_b.reshape(m.grid.ny, -1)[:, 0].sum() * m.grid.dy > 1.0  # moved on from 0.5
+    for name, fix in m.solver_stats().items():
+        assert fix["fixup"]["max_budget_used"] <= 1.0, name
+
+
+def test_second_stage_negatives_are_reported_not_clipped():
+    """A one-cell spike of ρ_B diffused with D dt/h² = 50: the second SDIRK2 stage's right-hand
+    side (1 + √2) U1 − √2 f is strongly negative at the spike and so is the result; the step
+    raises `SolverError` naming solver.time_order and scene.dt. The first-order step of the same
+    state stays ≥ 0."""
+    n, dt = 16, 0.05
+    h = 1.0 / n
+    eff = {"nutrient_diffusion": {"D": 0.1}, "bacteria_diffusion": {"D_B": 50 * h**2 / dt}}
+    rb = np.zeros(n * n)
+    rb[n * n // 2 + n // 2] = 1.0
+    for order in (1, 2):
+        m = pdebact.build(small_scene(eff, n=n, L=1.0, dt=dt, **{"solver.time_order": order}))
+        m.set_fields(rb, np.ones(n * n))
+        if order == 1:
+            m.step(dt)
+            assert m.rho_b.min() >= 0.0
+            continue
+        with pytest.raises(SolverError, match="solver.time_order = 2") as info:
+            m.step(dt)
+        assert "scene.dt" in str(info.value) and "\n" not in str(info.value)
+
+
+def test_agent_scenes_refuse_time_order_2():
+    with pytest.raises(SceneError) as info:
+        pdebact.load_scene("agents-line", overrides={"solver.time_order": 2})
+    assert info.value.key == "solver.time_order"
