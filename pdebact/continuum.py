@@ -33,9 +33,9 @@ a |k − 1| beyond what the solve's residual allows ends the run too.
    keyed by the lab-frame cell.
 
 **Second order** (``solver.time_order = 2``). Steps 1-3 are a Lie splitting, first order in
-time with a large constant (the ρ_B error near a front is ≈ 0.2·Δt at the paper's parameters).
-The second-order step is a Strang splitting of reaction R and diffusion D around the same
-implicit solves:
+time with a large constant (the ρ_B error near a front is ≈ 0.26·Δt at the paper's
+parameters). The second-order step is a Strang splitting of reaction and diffusion around the
+same implicit solves:
 
 1. **noise** over Δt/2 (with the noise effect; keyed by 2 × step);
 2. **reaction** over Δt/2, exact: in every cell :math:`\rho_B' = \gamma\rho_B c`,
@@ -43,35 +43,44 @@ implicit solves:
    :math:`\rho_B \leftarrow s\rho_B/(cq + \rho_B)`, :math:`c \leftarrow s\,cq/(cq + \rho_B)`,
    :math:`q = e^{-\gamma s\Delta t/2}` (`pdebact.kernels.logistic_transfer`): both ≥ 0 for any
    Δt, c is never driven below 0, :math:`\rho_B + c` is kept per cell to a few ε;
-3. **diffusion** over Δt by the two-stage L-stable SDIRK2, :math:`\gamma_s = 1 - 1/\sqrt2`:
-   :math:`(1 - \gamma_s\Delta t L)U_1 = f`, :math:`(1 - \gamma_s\Delta t L)U_2 = f + (1 +
-   \sqrt2)(U_1 - f)`, f ← U_2, for c (:math:`L = D\nabla^2`) and then for ρ_B (:math:`D_B\nabla^2`,
-   or :math:`D_B\nabla\cdot(\max(c,0)_{face}\nabla)` with c at the same stage: :math:`U_1` of c
-   in ρ_B's first stage, :math:`U_2` in its second, which is SDIRK2 applied to the pair, since
-   c's diffusion does not depend on ρ_B). Each stage is one backward-Euler solve of the kind
-   steps 2-3 make (same operator, step :math:`\gamma_s\Delta t`, no sink or source: with
-   constant coefficients the direct solve, factorised once), followed by the same clip,
-   restore of Σf and fix-up record;
+3. **diffusion** over Δt, c first, then ρ_B, each by the two-stage L-stable SDIRK2,
+   :math:`\gamma_s = 1 - 1/\sqrt2`: :math:`(1 - \gamma_s\Delta t L)U_1 = f`,
+   :math:`(1 - \gamma_s\Delta t L)U_2 = f + (1 + \sqrt2)(U_1 - f)`, f ← U_2, with
+   :math:`L = D\nabla^2` for c and :math:`D_B\nabla^2` (or
+   :math:`D_B\nabla\cdot(\max(c,0)_{face}\nabla)`) for ρ_B. NBNL's ρ_B stages take c at their
+   own times, :math:`(1 - \gamma_s)c^{old} + \gamma_s c^{new}` (O(Δt²)) and :math:`c^{new}`.
+   Each stage is one backward-Euler solve of the kind steps 2-3 make (same operator, step
+   :math:`\gamma_s\Delta t`, no source; with constant coefficients the direct solve,
+   factorised once), followed by the same clip, restore of Σf and fix-up record. If the
+   nutrient's second-stage right-hand side has a negative entry (then U_2 may be negative), its
+   diffusion over this step is taken by MPRK22 instead (`ContinuumModel._mprk22`: backward
+   Euler over Δt, then a Patankar-weighted Heun step, one symmetric M-matrix solve;
+   non-negative and conservative for any Δt, second order), counted as
+   ``positivity_fallbacks`` in `solver_stats`;
 4. **reaction** over Δt/2, exact; 5. **noise** over Δt/2 (keyed by 2 × step + 1).
 
-Why this scheme. Each sub-flow is second order (the reaction exact, SDIRK2 of local error
-O(Δt³)) and the composition is symmetric, so the step is second order (tests: the observed
-order on a strip, the exact reaction and the exact amplification factor
-:math:`R(z) = (1 + (1 - 2\gamma_s)z)/(1 - \gamma_s z)^2`, :math:`z = -\Delta t\lambda`, of a
-cosine mode). L-stability (:math:`R(-\infty) = 0`) matters for the nutrient, whose
-:math:`D\Delta t/\Delta x^2` is ≫ 1 at the paper's steps: Crank–Nicolson (or the implicit
-midpoint rule, or a trapezoidal first stage as in TR-BDF2) would keep its grid-scale modes at
-an amplification ≈ −1. Local extrapolation of the first-order step costs three steps per step,
-BDF2 needs the previous step (state beyond the fields). Taking the reaction out of the solves
-also makes the nutrient's solve a constant-coefficient one (direct instead of preconditioned
-CG). No second-order linear scheme is non-negative for every Δt (Bolley–Crouzeix): here the
-reaction and the first SDIRK2 stage (a non-negative right-hand side, an M-matrix) are, but the
-second stage's right-hand side :math:`(1 + \sqrt2)U_1 - \sqrt2 f` can be negative where the
-first stage lowered f by more than 41 % (a sharp local maximum; sufficient for ≥ 0 is
-:math:`(\sqrt2 - 1)\Delta t\,\max_P \sum_{faces}\Gamma_f/h_f^2 \le 1`). A second-stage result
-negative by more than the solve's round-off ends the run with a `SolverError` naming
-``scene.dt`` and ``solver.time_order``: it is never clipped silently. With noise, the noise's
-half steps are placed symmetrically around the deterministic step.
+Why this scheme. Each sub-flow is second order (the reaction exact, SDIRK2 and MPRK22 of local
+error O(Δt³)) and the composition is symmetric, so the step is second order (tests: the observed
+order on a strip, the exact reaction, the exact amplification factor :math:`R(z) = (1 + (1 -
+2\gamma_s)z)/(1 - \gamma_s z)^2`, :math:`z = -\Delta t\lambda`, of a cosine mode, MPRK22 against
+its formulas in dense matrices). L-stability (:math:`R(-\infty) = 0`) matters for the nutrient,
+whose :math:`D\Delta t/\Delta x^2` is ≫ 1 at the paper's steps: Crank–Nicolson (or the implicit
+midpoint rule, or a trapezoidal first stage as in TR-BDF2) would keep its grid-scale modes at an
+amplification ≈ −1. Local extrapolation of the first-order step costs three steps per step and
+can go negative too; BDF2 needs the previous step (state beyond the fields). Taking the reaction
+out of the solves also makes the nutrient's solve a constant-coefficient one (direct instead of
+preconditioned CG). MPRK22 alone would do for c, but it is less accurate in the stiff regime
+(measured on the front of `tests/test_time_order.py` at D Δt/Δx² = 25 … 3: 1.3-3.4× SDIRK2's
+error of ρ_B, an observed order of 1.3-1.6 there), hence only the fallback. No second-order
+linear scheme is non-negative for every Δt (Bolley–Crouzeix): here the reaction and SDIRK2's
+first stage (a non-negative right-hand side, an M-matrix) are, and the second stage is where
+:math:`(\sqrt2 - 1)\Delta t\,\max_P \sum_{faces}\Gamma_f/h_f^2 \le 1` (its right-hand side is
+then :math:`(1 - \gamma_s\Delta t L)^{-1}(1 + (\sqrt2 - 1)\Delta t L)f \ge 0`): for ρ_B at the
+paper's D_B = 5e-4, dx = 0.02 up to Δt = 0.48. A rough nutrient (noise leaves grid-scale spikes)
+takes the fallback; for ρ_B a second-stage result negative by more than the solve's round-off
+ends the run with a `SolverError` naming ``scene.dt`` and ``solver.time_order``: it is never
+clipped silently. With noise, the noise's half steps are placed symmetrically around the
+deterministic step.
 
 With ``solver.backend = "petsc"`` the grid is split over the MPI ranks (FiPy's PETSc suite):
 each rank holds and steps its slab of rows plus two ghost rows, the totals of steps 2–3 are sums
@@ -141,6 +150,10 @@ class WholeGrid:
         """Σ f (1 + wscale w) over the grid, f unchanged (`kernels.weighted_total`)."""
         return kernels.weighted_total(f, w, wscale)
 
+    def negative_total(self, f: np.ndarray) -> float:
+        """Σ min(f, 0) over the grid (`kernels.negative_total`)."""
+        return kernels.negative_total(f)
+
     def scale_gain(self, f, k, w, wscale, gain_out, divisor) -> float:
         """`kernels.scale_gain` over the grid."""
         return kernels.scale_gain(f, k, w, wscale, gain_out, divisor)
@@ -175,6 +188,9 @@ class RankBlock(WholeGrid):
         o = self.owned
         s = kernels.weighted_total(f[o], w[o] if w.size else w, wscale)
         return float(self.comm.allreduce(s))
+
+    def negative_total(self, f: np.ndarray) -> float:
+        return float(self.comm.allreduce(kernels.negative_total(f[self.owned])))
 
     def scale_gain(self, f, k, w, wscale, gain_out, divisor) -> float:
         o = self.owned
@@ -255,7 +271,17 @@ class ContinuumModel:
                 self.gamma = term.rate
         #: 1: the Lie step (module docstring, steps 1-3); 2: the Strang step (`step`)
         self.time_order = int(scene.solver.get("time_order", 1))
-        self._stage: dict[str, tuple[np.ndarray, np.ndarray]] = {}  # SDIRK2 work arrays
+        self._stage: dict[str, tuple[np.ndarray, np.ndarray]] = {}  # stage work arrays
+        self._c_sink: float | np.ndarray = 0.0  # time_order = 2: the nutrient solve's sink
+        self._c_sink_array: np.ndarray | None = None
+        #: time_order = 2: steps whose nutrient diffusion was MPRK22 (`_sdirk2`, `_mprk22`)
+        self.positivity_fallbacks = 0
+        self._c_diffusion = next(
+            (t.coeff for t in spec.terms["c"] if isinstance(t, Diffusion)), 0.0
+        )
+        self._nonlinear = any(
+            isinstance(t, Diffusion) and t.weight is not None for t in spec.terms["rho_b"]
+        )
         self.equations: dict[str, Any] = {}
         self.fixup = FixUpLog()  # what the mass fix-up after each solve did (`_fix_up`)
         if self.backend == "spectral":
@@ -282,7 +308,8 @@ class ContinuumModel:
             self.equations["c"] = SpectralEquation(
                 self.grid,
                 diffusion=c_diff[0].coeff if c_diff else None,
-                sink=self._nutrient_sink if self.gamma > 0 and not split else None,
+                sink=(lambda: self._c_sink) if split else (
+                    self._nutrient_sink if self.gamma > 0 else None),
                 tolerance=tol, max_iterations=maxit, name="c",
             )  # fmt: skip
         b_diff = [t for t in spec.terms["rho_b"] if isinstance(t, Diffusion)]
@@ -317,11 +344,14 @@ class ContinuumModel:
         rb_var = fvm.cell_field(g, "rho_B", self._rb)
         c_var = fvm.cell_field(g, "c", self._cc)
         tr_var = fvm.cell_field(g, "transfer", 0.0)
+        k_var = fvm.cell_field(g, "k", 0.0)  # time_order = 2: the nutrient's Patankar diagonal
 
         def sync() -> None:
             fvm.set_values(rb_var, self._rb)
             fvm.set_values(c_var, self._cc)
             fvm.set_values(tr_var, self._transfer)
+            if split:
+                fvm.set_values(k_var, self._c_sink)
 
         split = self.time_order == 2  # diffusion only: the reaction is its own exact sub-step
         c_diff = [t for t in spec.terms["c"] if isinstance(t, Diffusion)]
@@ -329,7 +359,7 @@ class ContinuumModel:
             eq = fvm.ImplicitEquation(
                 c_var,
                 diffusion=c_diff[0].coeff if c_diff else None,
-                sink=self.gamma * rb_var if self.gamma > 0 and not split else None,
+                sink=k_var if split else (self.gamma * rb_var if self.gamma > 0 else None),
                 solver=solver,
             )
             self.equations["c"] = fvm.FipyEquation(eq, sync)
@@ -443,9 +473,12 @@ class ContinuumModel:
         initial), unconverged solves (`pdebact.guard.SolveStats`), and what the mass fix-up did
         (``fixup``: `pdebact.guard.FixUpLog`)."""
         fix = self.fixup.as_dict()
-        return {
+        stats = {
             k: {**e.stats.as_dict(), "fixup": fix.get(k, {})} for k, e in self.equations.items()
         }
+        if self.time_order == 2 and "c" in stats:
+            stats["c"]["positivity_fallbacks"] = self.positivity_fallbacks
+        return stats
 
     # ------------------------------------------------------------------ stepping
 
@@ -515,36 +548,45 @@ class ContinuumModel:
         reaction over dt/2 (module docstring, "Second order")."""
         if self.gamma > 0:
             kernels.logistic_transfer(self._rb, self._cc, 0.5 * dt * self.gamma)
-        c1 = c2 = self._cc
+        c_old = c_new = self._cc
         if "c" in self.equations:
-            c1, c2 = self._sdirk2("c", self._cc, dt)
+            c_new = self._sdirk2("c", self._cc, dt, fallback=self._mprk22)
         if "rho_b" in self.equations:
-            self._sdirk2("rho_b", self._rb, dt, weights=(c1, c2))
-        self._cc = c2
+            weights = None
+            if self._nonlinear:
+                # c at t + γ_s dt (ρ_B's first stage), to O(dt²): (1 − γ_s) c_old + γ_s c_new
+                mid = self._stage_buffers("c_mid", c_new)[0]
+                kernels.extrapolate(c_old, c_new, _SDIRK_GAMMA, mid)
+                weights = (mid, c_new)
+            self._sdirk2("rho_b", self._rb, dt, weights=weights)
+        self._cc = c_new
         if self.gamma > 0:
             kernels.logistic_transfer(self._rb, self._cc, 0.5 * dt * self.gamma)
 
-    def _sdirk2(self, name: str, f: np.ndarray, dt: float, weights=None):
+    def _sdirk2(self, name: str, f: np.ndarray, dt: float, weights=None, fallback=None):
         r"""Diffuse ``f`` over ``dt`` by the two-stage L-stable SDIRK2 (γ = 1 − 1/√2):
         :math:`(1 - \gamma\Delta t L)U_1 = f`, :math:`(1 - \gamma\Delta t L)U_2 = f + r(U_1 - f)`,
-        :math:`r = (1 - \gamma)/\gamma = 1 + \sqrt2`; returns (U_1, U_2) and makes U_2 the field.
+        :math:`r = (1 - \gamma)/\gamma = 1 + \sqrt2`; returns U_2 and makes it the field.
 
         ``weights`` (ρ_B of NBNL): the nutrient at the two stages, set as the weight of the
         diffusion before each stage. After each stage the total is restored to Σf (the clip and
-        rescale of the first-order step, recorded in `fixup`); the second stage's right-hand
-        side may be negative, so a result negative by more than round-off is reported
-        (`pdebact.errors.SolverError`), never clipped.
+        rescale of the first-order step, recorded in `fixup`). The second stage's right-hand
+        side may be negative: then, with a ``fallback`` (the nutrient: `_mprk22`), the step is
+        taken by it instead and counted (``positivity_fallbacks``); without one, a result
+        negative by more than round-off is reported (`pdebact.errors.SolverError`), never
+        clipped.
         """
         h = _SDIRK_GAMMA * dt
-        if name not in self._stage or self._stage[name][0].shape != f.shape:
-            self._stage[name] = (np.empty_like(f), np.empty_like(f))
-        u1, rhs = self._stage[name]
+        u1, rhs = self._stage_buffers(name, f)
         target = self.block.total(f)
         if weights is not None:
             self._cc = weights[0]
         u1 = self._stage_solve(name, f, h, u1)
         self._restore(name, u1, target)
         kernels.extrapolate(f, u1, _SDIRK_R, rhs)
+        if fallback is not None and self.block.negative_total(rhs) < 0.0:
+            self.positivity_fallbacks += 1
+            return fallback(f, dt)
         if weights is not None:
             self._cc = weights[1]
         spare = self._spare.get(name)
@@ -557,7 +599,54 @@ class ContinuumModel:
             self._cc = u2
         else:
             self._rb = u2
-        return u1, u2
+        return u2
+
+    def _mprk22(self, f: np.ndarray, dt: float) -> np.ndarray:
+        r"""Diffuse the nutrient f over ``dt`` by MPRK22 (modified Patankar–Runge–Kutta, α = 1):
+        non-negative and conservative for any dt, second order. Returns the new field (also
+        made the nutrient field).
+
+        Stage 1, backward Euler over dt: :math:`(1 - \Delta t L)c^{(1)} = f`. Stage 2, Heun's
+        step with every flux weighted by the Patankar factor :math:`c^{n+1}_j / c^{(1)}_j` of
+        the cell it leaves: :math:`c^{n+1} = f + \tfrac{\Delta t}2 L(w \odot c^{n+1})`,
+        :math:`w = 1 + f/c^{(1)}`, i.e. :math:`(w^{-1} - \tfrac{\Delta t}2 L)\,y = f`,
+        :math:`c^{n+1} = y/w`: a symmetric M-matrix, so c ≥ 0, and Σc is kept (L conserves).
+        Since :math:`f_P \le (1 + \Delta t\sigma_P)c^{(1)}_P` (σ_P = Σ_faces D/h_f²),
+        :math:`w \le w_{max} = 2 + \Delta t \max\sigma`; the system is solved in the form of
+        every other solve, :math:`(1 + \tau k)y - \tau L y = w_{max} f` with
+        :math:`\tau = w_{max}\Delta t/2`, :math:`k = (w_{max}/w - 1)/\tau \ge 0`.
+        """
+        block = self.block
+        D = self._c_diffusion
+        w_max = 2.0 + dt * 2.0 * D * (1.0 / self.grid.dx**2 + 1.0 / self.grid.dy**2)
+        tau = 0.5 * w_max * dt
+        c1, b = self._stage_buffers("c", f)
+        target = block.total(f)
+        self._c_sink = 0.0
+        c1 = self._stage_solve("c", f, dt, c1)
+        self._restore("c", c1, target)
+        if self._c_sink_array is None or self._c_sink_array.shape != f.shape:
+            self._c_sink_array = np.empty_like(f)
+        k = self._c_sink_array
+        kernels.patankar_system(f, c1, w_max, tau, k, b)  # k, and b = w_max f
+        self._c_sink = k
+        spare = self._spare.get("c")
+        if spare is None or spare.shape != f.shape:
+            spare = np.empty_like(f)
+        y = self._stage_solve("c", b, tau, spare)
+        kernels.patankar_unscale(y, k, w_max, tau)  # c = y / w = y (1 + τ k)/w_max
+        self._restore("c", y, target)
+        self._c_sink = 0.0
+        self._spare["c"] = f
+        self._cc = y
+        return y
+
+    def _stage_buffers(self, name: str, f: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Two work arrays shaped like f, kept between steps."""
+        bufs = self._stage.get(name)
+        if bufs is None or bufs[0].shape != f.shape:
+            bufs = self._stage[name] = (np.empty_like(f), np.empty_like(f))
+        return bufs
 
     def _stage_solve(self, name: str, b: np.ndarray, dt: float, out: np.ndarray) -> np.ndarray:
         """One backward-Euler solve of ``name``'s equation from ``b`` (into ``out`` on the

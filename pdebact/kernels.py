@@ -48,10 +48,13 @@ __all__ = [
     "apply_operator",
     "extrapolate",
     "logistic_transfer",
+    "patankar_system",
+    "patankar_unscale",
     "clip_sum",
     "demographic",
     "dot",
     "matvec_dot",
+    "negative_total",
     "poisson_ptrs",
     "residual",
     "residual_norms",
@@ -359,6 +362,36 @@ def extrapolate(a, b, r, out):
     """out = a + r·(b − a) (the second stage's right-hand side of SDIRK2)."""
     for i in range(a.size):
         out[i] = a[i] + r * (b[i] - a[i])
+
+
+@njit(cache=True)
+def negative_total(a):
+    """Σ min(a, 0) (1-D), a plain sequential sum (it only decides whether any entry is < 0)."""
+    s = 0.0
+    for i in range(a.size):
+        if a[i] < 0.0:
+            s += a[i]
+    return s
+
+
+@njit(cache=True)
+def patankar_system(f, c1, w_max, tau, k, b):
+    """The second MPRK22 stage's system (`pdebact.continuum.ContinuumModel._mprk22`): per cell
+    w = 1 + f/c1 (2 where c1 = 0, where f = 0 too), capped at w_max (a bound in exact
+    arithmetic); k = (w_max/w − 1)/τ ≥ 0 and b = w_max f."""
+    for i in range(f.size):
+        w = 1.0 + f[i] / c1[i] if c1[i] > 0.0 else 2.0
+        if w > w_max:
+            w = w_max
+        k[i] = (w_max / w - 1.0) / tau
+        b[i] = w_max * f[i]
+
+
+@njit(cache=True)
+def patankar_unscale(y, k, w_max, tau):
+    """y ← y/w = y (1 + τ k)/w_max in place (the MPRK22 result from its scaled unknown)."""
+    for i in range(y.size):
+        y[i] = y[i] * (1.0 + tau * k[i]) / w_max
 
 
 @njit(cache=True)

@@ -76,6 +76,27 @@ def test_extrapolate():
     assert_array_equal(out, a + (1.0 + math.sqrt(2.0)) * (b - a))
 
 
+def test_patankar_kernels_and_negative_total():
+    rng = np.random.default_rng(5)
+    f, c1 = rng.random(1001), rng.random(1001)
+    f[:2], c1[:2] = 0.0, 0.0  # c1 = 0 (then f = 0): w = 2
+    c1[2] = 1e-300  # w above its cap
+    w_max, tau = 7.5, 0.3
+    w = np.where(c1 > 0, 1.0 + np.divide(f, c1, out=np.zeros_like(f), where=c1 > 0), 2.0)
+    w = np.minimum(w, w_max)
+    k, b = np.empty_like(f), np.empty_like(f)
+    K.patankar_system(f, c1, w_max, tau, k, b)
+    assert_array_equal(k, (w_max / w - 1.0) / tau)
+    assert_array_equal(b, w_max * f)
+    y = rng.random(1001)
+    want = y * (1.0 + tau * k) / w_max
+    K.patankar_unscale(y, k, w_max, tau)
+    assert_array_equal(y, want)
+    a = rng.standard_normal(1001)
+    assert K.negative_total(a) == pytest.approx(np.minimum(a, 0.0).sum(), rel=1e-13)
+    assert K.negative_total(np.abs(a)) == 0.0
+
+
 def test_logistic_transfer_is_the_closed_form():
     r"""The exact flow of ρ' = γρc, c' = −γρc against the textbook closed form
     :math:`\rho(\tau) = s\rho e^{\gamma s\tau}/(c + \rho e^{\gamma s\tau})`, c = s − ρ (in numpy,

@@ -209,3 +209,91 @@ def test_agent_scenes_refuse_time_order_2():
     with pytest.raises(SceneError) as info:
         pdebact.load_scene("agents-line", overrides={"solver.time_order": 2})
     assert info.value.key == "solver.time_order"
+
+
+def test_keyed_noise_half_steps_resume_bit_for_bit_and_layers_agree():
+    """With noise the order-2 step draws two half steps, keyed by 2 × step and 2 × step + 1: the
+    step count is still the whole state (a restored model continues bit for bit), and the FiPy
+    layer takes the same step (the noise draws are the same, the solves agree to the
+    tolerance)."""
+    from tests.test_mpi_run import keyed
+
+    def steps(m, n):
+        for _ in range(n):
+            m.step(0.05)
+        return m
+
+    kw = {"solver.time_order": 2}
+    a = steps(pdebact.build(keyed(**kw)), 3)
+    arrays = a.checkpoint_arrays()
+    b = pdebact.build(keyed(**kw))
+    b.restore(arrays)
+    steps(a, 2)
+    steps(b, 2)
+    assert np.array_equal(a.rho_b, b.rho_b) and np.array_equal(a.c, b.c)
+    one = steps(pdebact.build(keyed()), 5)
+    assert np.abs(one.rho_b - a.rho_b).max() > 1e-3  # other draws: the half steps are keyed anew
+    kw["solver.tolerance"] = 1e-12
+    ref = steps(pdebact.build(keyed(**kw, **{"solver.backend": "fipy"})), 1)
+    fast = steps(pdebact.build(keyed(**kw, **{"solver.backend": "spectral"})), 1)
+    np.testing.assert_allclose(fast.rho_b, ref.rho_b, rtol=1e-9, atol=1e-12)
+    np.testing.assert_allclose(fast.c, ref.c, rtol=1e-9, atol=1e-12)
+
+
+def test_windowed_run(tmp_path):
+    """A windowed sNB run (keyed noise) with time_order = 2 moves its window and passes the
+    guard's lab-frame mass check at every output."""
+    over = {
+        "scene.t_end": 24.0, "scene.dt": 0.1, "scene.seed": 3, "domain.Lx": 0.2,
+        "domain.nx": 10, "domain.Ly": 1.6, "domain.ny": 80, "domain.window": True,
+        "initial.b": 0.5, "effects.nutrient_diffusion.D": 0.01, "effects.noise.generator": "keyed",
+        "output.every": 4.0, "output.png": False, "solver.time_order": 2,
+    }  # fmt: skip
+    res = pdebact.run(pdebact.load_scene("snb-front", over), out=tmp_path / "w")
+    assert res.model.window.offset > 0
+    assert res.model.rho_b.min() >= 0 and res.model.c.min() >= 0
+
+
+def _laplacian(n: int, h: float) -> np.ndarray:
+    """The dense 5-point Laplacian of an n × n no-flux grid (FiPy's cell order, x fastest)."""
+    one = np.zeros((n, n))
+    for i in range(n - 1):
+        one[i, i + 1] = one[i + 1, i] = 1.0
+    one -= np.diag(one.sum(axis=1))
+    eye = np.eye(n)
+    return (np.kron(eye, one) + np.kron(one, eye)) / h**2
+
+
+@pytest.mark.parametrize("backend", ["spectral", "fipy"])
+def test_rough_nutrient_falls_back_to_mprk22_which_is_non_negative(backend):
+    r"""A nutrient spike on a small background with D dt/h² = 12.5: the second SDIRK2 stage's
+    right-hand side (1 + √2)U₁ − √2 f is negative at the spike, so the step takes MPRK22
+    (counted), whose result is the dense-matrix evaluation of its formulas to round-off:
+    :math:`c^{(1)} = (1 - \Delta t L)^{-1}f`, :math:`w = 1 + f/c^{(1)}`,
+    :math:`c^{n+1} = w^{-1}(w^{-1} - \tfrac{\Delta t}2 L)^{-1} f` — non-negative, Σc kept. The
+    bacteria (D_B dt/h² = 0.125) stay on SDIRK2, whose amplification of a uniform field is 1."""
+    n, dt = 8, 0.05
+    h = 1.0 / n
+    D = 12.5 * h**2 / dt
+    eff = {"nutrient_diffusion": {"D": D}, "bacteria_diffusion": {"D_B": 0.125 * h**2 / dt}}
+    kw = {"solver.time_order": 2, "solver.backend": backend, "solver.tolerance": 1e-13}
+    if backend == "fipy":
+        kw["solver.method"] = "lu"
+    m = pdebact.build(small_scene(eff, n=n, L=1.0, dt=dt, **kw))
+    rng = np.random.default_rng(4)
+    f = 1e-3 * rng.random(n * n)
+    f[n * n // 2 + 3] = 1.0
+    m.set_fields(np.full(n * n, 0.5), f)
+    m.step(dt)
+    assert m.positivity_fallbacks == 1
+    L = D * _laplacian(n, h)
+    c1 = np.linalg.solve(np.eye(n * n) - dt * L, f)
+    w = 1.0 + f / c1
+    want = np.linalg.solve(np.diag(1.0 / w) - 0.5 * dt * L, f) / w
+    np.testing.assert_allclose(m.c, want, rtol=1e-11, atol=1e-15)
+    assert m.c.min() > 0 and abs(m.c.sum() - f.sum()) <= 1e-14 * f.sum()
+    np.testing.assert_allclose(m.rho_b, 0.5, rtol=1e-14)
+    # SDIRK2 itself would have gone negative here: the fallback is needed
+    u1 = np.linalg.solve(np.eye(n * n) - GAMMA_S * dt * L, f)
+    u2 = np.linalg.solve(np.eye(n * n) - GAMMA_S * dt * L, f + (1 + math.sqrt(2)) * (u1 - f))
+    assert u2.min() < -1e-3
