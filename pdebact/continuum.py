@@ -56,7 +56,9 @@ same implicit solves:
    diffusion over this step is taken by MPRK22 instead (`ContinuumModel._mprk22`: backward
    Euler over Δt, then a Patankar-weighted Heun step, one symmetric M-matrix solve;
    non-negative and conservative for any Δt, second order), counted as
-   ``positivity_fallbacks`` in `solver_stats`;
+   ``positivity_fallbacks`` in `solver_stats`. With noise the nutrient always takes MPRK22
+   (counted too): the noise leaves grid-scale spikes in c, and on the paper's sNB plate
+   (128², dt = 0.05) every step needed the fallback;
 4. **reaction** over Δt/2, exact; 5. **noise** over Δt/2 (keyed by 2 × step + 1).
 
 Why this scheme. Each sub-flow is second order (the reaction exact, SDIRK2 and MPRK22 of local
@@ -150,9 +152,14 @@ class WholeGrid:
         """Σ f (1 + wscale w) over the grid, f unchanged (`kernels.weighted_total`)."""
         return kernels.weighted_total(f, w, wscale)
 
-    def negative_total(self, f: np.ndarray) -> float:
-        """Σ min(f, 0) over the grid (`kernels.negative_total`)."""
-        return kernels.negative_total(f)
+    def any_negative(self, local: float) -> bool:
+        """Whether a sum of negative parts (this process's, ≤ 0) is < 0 on any process."""
+        return local < 0.0
+
+    def raw_and_clip_sum(self, f: np.ndarray) -> tuple[float, float]:
+        """(Σ f, Σ f after clipping f to ≥ 0 in place) over the grid (`kernels.clip_sums`)."""
+        raw, total = kernels.clip_sums(f)
+        return float(raw), float(total)
 
     def scale_gain(self, f, k, w, wscale, gain_out, divisor) -> float:
         """`kernels.scale_gain` over the grid."""
@@ -189,8 +196,15 @@ class RankBlock(WholeGrid):
         s = kernels.weighted_total(f[o], w[o] if w.size else w, wscale)
         return float(self.comm.allreduce(s))
 
-    def negative_total(self, f: np.ndarray) -> float:
-        return float(self.comm.allreduce(kernels.negative_total(f[self.owned])))
+    def any_negative(self, local: float) -> bool:
+        return float(self.comm.allreduce(min(local, 0.0))) < 0.0
+
+    def raw_and_clip_sum(self, f: np.ndarray) -> tuple[float, float]:
+        o = self.owned
+        raw, total = kernels.clip_sums(f[o])
+        for g in self._ghosts:
+            np.maximum(f[g], 0.0, out=f[g])
+        return float(self.comm.allreduce(raw)), float(self.comm.allreduce(total))
 
     def scale_gain(self, f, k, w, wscale, gain_out, divisor) -> float:
         o = self.owned
@@ -544,13 +558,18 @@ class ContinuumModel:
 
     def _strang(self, dt: float) -> None:
         r"""The deterministic part of the second-order step: reaction over dt/2 (exact), diffusion
-        over dt (SDIRK2; c first, so that ρ_B's stages see c's stage values as their weight),
-        reaction over dt/2 (module docstring, "Second order")."""
+        over dt (SDIRK2, or MPRK22 for a nutrient SDIRK2 could make negative; c first, so that
+        NBNL's ρ_B stages can take c at their times as their weight), reaction over dt/2 (module
+        docstring, "Second order")."""
         if self.gamma > 0:
             kernels.logistic_transfer(self._rb, self._cc, 0.5 * dt * self.gamma)
         c_old = c_new = self._cc
         if "c" in self.equations:
-            c_new = self._sdirk2("c", self._cc, dt, fallback=self._mprk22)
+            if self.noise_sigma is not None:  # noise leaves grid-scale spikes in c: see _mprk22
+                self.positivity_fallbacks += 1
+                c_new = self._mprk22(self._cc, dt)
+            else:
+                c_new = self._sdirk2("c", self._cc, dt, fallback=self._mprk22)
         if "rho_b" in self.equations:
             weights = None
             if self._nonlinear:
@@ -583,8 +602,8 @@ class ContinuumModel:
             self._cc = weights[0]
         u1 = self._stage_solve(name, f, h, u1)
         self._restore(name, u1, target)
-        kernels.extrapolate(f, u1, _SDIRK_R, rhs)
-        if fallback is not None and self.block.negative_total(rhs) < 0.0:
+        negative = kernels.extrapolate(f, u1, _SDIRK_R, rhs)  # rhs = f + r (u1 - f)
+        if fallback is not None and self.block.any_negative(negative):
             self.positivity_fallbacks += 1
             return fallback(f, dt)
         if weights is not None:
@@ -660,9 +679,7 @@ class ContinuumModel:
         """Clip f's negatives, rescale its total to ``target`` and record it (`_fix_up`); after
         a second SDIRK2 stage, first refuse negatives beyond what the solve's round-off and
         residual allow (half its `pdebact.guard.SolveReport.mass_budget`: the clip's share)."""
-        block = self.block
-        raw = block.weighted_total(f, _EMPTY, 0.0)
-        total = block.clip_sum(f, _EMPTY, 0.0)
+        raw, total = self.block.raw_and_clip_sum(f)
         if second_stage and target > 0.0:
             report = self.equations[name].report
             clipped = (total - raw) / target

@@ -53,8 +53,8 @@ __all__ = [
     "clip_sum",
     "demographic",
     "dot",
+    "clip_sums",
     "matvec_dot",
-    "negative_total",
     "poisson_ptrs",
     "residual",
     "residual_norms",
@@ -359,19 +359,39 @@ def add_scaled(a, alpha, b, out):
 
 @njit(cache=True)
 def extrapolate(a, b, r, out):
-    """out = a + r·(b − a) (the second stage's right-hand side of SDIRK2)."""
+    """out = a + r·(b − a) (the second stage's right-hand side of SDIRK2); returns Σ min(out, 0)
+    (a plain sequential sum: it only tells whether an entry is negative)."""
+    neg = 0.0
     for i in range(a.size):
-        out[i] = a[i] + r * (b[i] - a[i])
+        v = a[i] + r * (b[i] - a[i])
+        out[i] = v
+        if v < 0.0:
+            neg += v
+    return neg
 
 
 @njit(cache=True)
-def negative_total(a):
-    """Σ min(a, 0) (1-D), a plain sequential sum (it only decides whether any entry is < 0)."""
-    s = 0.0
-    for i in range(a.size):
-        if a[i] < 0.0:
-            s += a[i]
-    return s
+def clip_sums(f):
+    """(Σ f, Σ max(f, 0)) of f (1-D), clipping f to ≥ 0 in place, in one pass; blocked and
+    compensated as `clip_sum` (the reference: ``f.sum()``, then `clip_sum` with no weights)."""
+    n = f.size
+    s, comp, s2, comp2 = 0.0, 0.0, 0.0, 0.0
+    i = 0
+    while i < n:
+        stop = min(i + _BLOCK, n)
+        part = 0.0
+        part2 = 0.0
+        for k in range(i, stop):
+            v = f[k]
+            part += v
+            if v < 0.0:
+                v = 0.0
+                f[k] = 0.0
+            part2 += v
+        s, comp = _add(s, comp, part)
+        s2, comp2 = _add(s2, comp2, part2)
+        i = stop
+    return s + comp, s2 + comp2
 
 
 @njit(cache=True)
@@ -413,9 +433,9 @@ def logistic_transfer(rb, cc, rate_tau):
             continue
         s = r + c
         cq = c * math.exp(-rate_tau * s)
-        den = cq + r
-        rb[i] = s * (r / den)
-        cc[i] = s * (cq / den)
+        k = s / (cq + r)
+        rb[i] = k * r
+        cc[i] = k * cq
 
 
 @njit(cache=True)

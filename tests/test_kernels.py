@@ -72,11 +72,13 @@ def test_extrapolate():
     rng = np.random.default_rng(2)
     a, b = rng.random(1001), rng.random(1001)
     out = np.empty_like(a)
-    K.extrapolate(a, b, 1.0 + math.sqrt(2.0), out)
-    assert_array_equal(out, a + (1.0 + math.sqrt(2.0)) * (b - a))
+    neg = K.extrapolate(a, b, 1.0 + math.sqrt(2.0), out)
+    want = a + (1.0 + math.sqrt(2.0)) * (b - a)
+    assert_array_equal(out, want)
+    assert neg == pytest.approx(np.minimum(want, 0.0).sum(), rel=1e-13) and neg < 0
 
 
-def test_patankar_kernels_and_negative_total():
+def test_patankar_kernels_and_clip_sums():
     rng = np.random.default_rng(5)
     f, c1 = rng.random(1001), rng.random(1001)
     f[:2], c1[:2] = 0.0, 0.0  # c1 = 0 (then f = 0): w = 2
@@ -93,8 +95,11 @@ def test_patankar_kernels_and_negative_total():
     K.patankar_unscale(y, k, w_max, tau)
     assert_array_equal(y, want)
     a = rng.standard_normal(1001)
-    assert K.negative_total(a) == pytest.approx(np.minimum(a, 0.0).sum(), rel=1e-13)
-    assert K.negative_total(np.abs(a)) == 0.0
+    got = a.copy()
+    raw, clipped = K.clip_sums(got)
+    assert raw == pytest.approx(a.sum(), rel=1e-13)
+    assert clipped == pytest.approx(np.maximum(a, 0.0).sum(), rel=1e-13)
+    assert_array_equal(got, np.maximum(a, 0.0))
 
 
 def test_logistic_transfer_is_the_closed_form():
