@@ -43,46 +43,48 @@ same implicit solves:
    :math:`\rho_B \leftarrow s\rho_B/(cq + \rho_B)`, :math:`c \leftarrow s\,cq/(cq + \rho_B)`,
    :math:`q = e^{-\gamma s\Delta t/2}` (`pdebact.kernels.logistic_transfer`): both ≥ 0 for any
    Δt, c is never driven below 0, :math:`\rho_B + c` is kept per cell to a few ε;
-3. **diffusion** over Δt, c first, then ρ_B, each by the two-stage L-stable SDIRK2,
-   :math:`\gamma_s = 1 - 1/\sqrt2`: :math:`(1 - \gamma_s\Delta t L)U_1 = f`,
-   :math:`(1 - \gamma_s\Delta t L)U_2 = f + (1 + \sqrt2)(U_1 - f)`, f ← U_2, with
-   :math:`L = D\nabla^2` for c and :math:`D_B\nabla^2` (or
-   :math:`D_B\nabla\cdot(\max(c,0)_{face}\nabla)`) for ρ_B. NBNL's ρ_B stages take c at their
-   own times, :math:`(1 - \gamma_s)c^{old} + \gamma_s c^{new}` (O(Δt²)) and :math:`c^{new}`.
-   Each stage is one backward-Euler solve of the kind steps 2-3 make (same operator, step
-   :math:`\gamma_s\Delta t`, no source; with constant coefficients the direct solve,
-   factorised once), followed by the same clip, restore of Σf and fix-up record. If the
-   nutrient's second-stage right-hand side has a negative entry (then U_2 may be negative), its
-   diffusion over this step is taken by MPRK22 instead (`ContinuumModel._mprk22`: backward
-   Euler over Δt, then a Patankar-weighted Heun step, one symmetric M-matrix solve;
-   non-negative and conservative for any Δt, second order), counted as
-   ``positivity_fallbacks`` in `solver_stats`. With noise the nutrient always takes MPRK22
-   (counted too): the noise leaves grid-scale spikes in c, and on the paper's sNB plate
-   (128², dt = 0.05) every step needed the fallback;
+3. **diffusion** over Δt, c first, then ρ_B. The nutrient by the two-stage L-stable SDIRK2,
+   :math:`\gamma_s = 1 - 1/\sqrt2`: :math:`(1 - \gamma_s\Delta t L)U_1 = c`,
+   :math:`(1 - \gamma_s\Delta t L)U_2 = c + (1 + \sqrt2)(U_1 - c)`, c ← U_2,
+   :math:`L = D\nabla^2`. If the second stage's right-hand side has a negative entry (then U_2
+   may be negative), the nutrient's diffusion over this step is taken by MPRK22 instead
+   (`ContinuumModel._mprk22`: backward Euler over Δt, then a Patankar-weighted Heun step, one
+   symmetric M-matrix solve; non-negative and conservative for any Δt, second order), counted
+   as ``positivity_fallbacks`` in `solver_stats`. With noise the nutrient always takes MPRK22
+   (counted too): the noise leaves grid-scale spikes in c, and on the paper's sNB plate (128²,
+   dt = 0.05) every step needed the fallback. The bacteria by the implicit midpoint rule:
+   :math:`(1 - \tfrac{\Delta t}2 L)U = \rho_B`, :math:`\rho_B \leftarrow 2U - \rho_B`
+   (Crank–Nicolson for a linear L), :math:`L = D_B\nabla^2`, or
+   :math:`D_B\nabla\cdot(\max(c,0)_{face}\nabla)` with c at t + Δt/2,
+   :math:`(c^{old} + c^{new})/2`. Every solve is a backward-Euler solve of the kind steps 2-3
+   make (same operator, no source; with constant coefficients the direct solve, factorised
+   once), followed by the same clip, restore of Σf and fix-up record;
 4. **reaction** over Δt/2, exact; 5. **noise** over Δt/2 (keyed by 2 × step + 1).
 
-Why this scheme. Each sub-flow is second order (the reaction exact, SDIRK2 and MPRK22 of local
-error O(Δt³)) and the composition is symmetric, so the step is second order (tests: the observed
-order on a strip, the exact reaction, the exact amplification factor :math:`R(z) = (1 + (1 -
-2\gamma_s)z)/(1 - \gamma_s z)^2`, :math:`z = -\Delta t\lambda`, of a cosine mode, MPRK22 against
-its formulas in dense matrices). L-stability (:math:`R(-\infty) = 0`) matters for the nutrient,
-whose :math:`D\Delta t/\Delta x^2` is ≫ 1 at the paper's steps: Crank–Nicolson (or the implicit
-midpoint rule, or a trapezoidal first stage as in TR-BDF2) would keep its grid-scale modes at an
-amplification ≈ −1. Local extrapolation of the first-order step costs three steps per step and
-can go negative too; BDF2 needs the previous step (state beyond the fields). Taking the reaction
-out of the solves also makes the nutrient's solve a constant-coefficient one (direct instead of
-preconditioned CG). MPRK22 alone would do for c, but it is less accurate in the stiff regime
-(measured on the front of `tests/test_time_order.py` at D Δt/Δx² = 25 … 3: 1.3-3.4× SDIRK2's
-error of ρ_B, an observed order of 1.3-1.6 there), hence only the fallback. No second-order
-linear scheme is non-negative for every Δt (Bolley–Crouzeix): here the reaction and SDIRK2's
-first stage (a non-negative right-hand side, an M-matrix) are, and the second stage is where
-:math:`(\sqrt2 - 1)\Delta t\,\max_P \sum_{faces}\Gamma_f/h_f^2 \le 1` (its right-hand side is
-then :math:`(1 - \gamma_s\Delta t L)^{-1}(1 + (\sqrt2 - 1)\Delta t L)f \ge 0`): for ρ_B at the
-paper's D_B = 5e-4, dx = 0.02 up to Δt = 0.48. A rough nutrient (noise leaves grid-scale spikes)
-takes the fallback; for ρ_B a second-stage result negative by more than the solve's round-off
-ends the run with a `SolverError` naming ``scene.dt`` and ``solver.time_order``: it is never
-clipped silently. With noise, the noise's half steps are placed symmetrically around the
-deterministic step.
+Why this scheme. Each sub-flow is second order (the reaction exact; SDIRK2, MPRK22 and the
+midpoint rule of local error O(Δt³)) and the composition is symmetric, so the step is second
+order (tests: the observed order on a strip, the exact reaction, the exact amplification factors
+of a cosine mode, :math:`R(z) = (1 + (1 - 2\gamma_s)z)/(1 - \gamma_s z)^2` (SDIRK2) and
+:math:`(1 + z/2)/(1 - z/2)` (midpoint), :math:`z = -\Delta t\lambda`, MPRK22 against its formulas
+in dense matrices). L-stability (:math:`R(-\infty) = 0`) matters for the nutrient, whose
+:math:`D\Delta t/\Delta x^2` is ≫ 1 at the paper's steps: the midpoint rule (Crank–Nicolson, or a
+trapezoidal first stage as in TR-BDF2) would keep its grid-scale modes at an amplification
+≈ −1. For the bacteria :math:`D_B\Delta t/\Delta x^2` is small (0.06 at the paper's dt = 0.05,
+dx = 0.02), so the midpoint rule, one solve instead of two, is enough. Local extrapolation of the
+first-order step costs three steps per step and can go negative too; BDF2 needs the previous
+step (state beyond the fields). Taking the reaction out of the solves also makes the nutrient's
+solve a constant-coefficient one (direct instead of preconditioned CG). MPRK22 alone would do
+for c, but it is less accurate in the stiff regime (measured on the front of
+`tests/test_time_order.py` at D Δt/Δx² = 25 … 3: 1.3-3.4× SDIRK2's error of ρ_B, an observed
+order of 1.3-1.6 there), hence only the fallback. No second-order linear scheme is non-negative
+for every Δt (Bolley–Crouzeix): here the reaction, MPRK22 (a nonlinear scheme) and SDIRK2's
+first stage are; SDIRK2's second stage is where :math:`(\sqrt2 - 1)\Delta t\,\max_P
+\sum_{faces}\Gamma_f/h_f^2 \le 1` and the midpoint rule where :math:`\tfrac{\Delta t}2\max_P
+\sum_{faces}\Gamma_f/h_f^2 \le 1`: for ρ_B at the paper's D_B = 5e-4, dx = 0.02 up to
+Δt = 0.4 (NBNL: D_B max c in place of D_B). Beyond, a bacteria result negative by more than the
+solve's round-off ends the run with a `SolverError` naming ``scene.dt`` and
+``solver.time_order``: it is never clipped silently. With noise, the noise's half steps are
+placed symmetrically around the deterministic step.
 
 With ``solver.backend = "petsc"`` the grid is split over the MPI ranks (FiPy's PETSc suite):
 each rank holds and steps its slab of rows plus two ghost rows, the totals of steps 2–3 are sums
@@ -571,43 +573,35 @@ class ContinuumModel:
             else:
                 c_new = self._sdirk2("c", self._cc, dt, fallback=self._mprk22)
         if "rho_b" in self.equations:
-            weights = None
-            if self._nonlinear:
-                # c at t + γ_s dt (ρ_B's first stage), to O(dt²): (1 − γ_s) c_old + γ_s c_new
-                mid = self._stage_buffers("c_mid", c_new)[0]
-                kernels.extrapolate(c_old, c_new, _SDIRK_GAMMA, mid)
-                weights = (mid, c_new)
-            self._sdirk2("rho_b", self._rb, dt, weights=weights)
+            weight = None
+            if self._nonlinear:  # c at t + dt/2, to O(dt²)
+                weight = self._stage_buffers("c_mid", c_new)[0]
+                kernels.extrapolate(c_old, c_new, 0.5, weight)
+            self._midpoint("rho_b", self._rb, dt, weight)
         self._cc = c_new
         if self.gamma > 0:
             kernels.logistic_transfer(self._rb, self._cc, 0.5 * dt * self.gamma)
 
-    def _sdirk2(self, name: str, f: np.ndarray, dt: float, weights=None, fallback=None):
+    def _sdirk2(self, name: str, f: np.ndarray, dt: float, fallback=None) -> np.ndarray:
         r"""Diffuse ``f`` over ``dt`` by the two-stage L-stable SDIRK2 (γ = 1 − 1/√2):
         :math:`(1 - \gamma\Delta t L)U_1 = f`, :math:`(1 - \gamma\Delta t L)U_2 = f + r(U_1 - f)`,
         :math:`r = (1 - \gamma)/\gamma = 1 + \sqrt2`; returns U_2 and makes it the field.
 
-        ``weights`` (ρ_B of NBNL): the nutrient at the two stages, set as the weight of the
-        diffusion before each stage. After each stage the total is restored to Σf (the clip and
-        rescale of the first-order step, recorded in `fixup`). The second stage's right-hand
-        side may be negative: then, with a ``fallback`` (the nutrient: `_mprk22`), the step is
-        taken by it instead and counted (``positivity_fallbacks``); without one, a result
-        negative by more than round-off is reported (`pdebact.errors.SolverError`), never
-        clipped.
+        After each stage the total is restored to Σf (the clip and rescale of the first-order
+        step, recorded in `fixup`). The second stage's right-hand side may be negative: then,
+        with a ``fallback`` (the nutrient: `_mprk22`), the step is taken by it instead and
+        counted (``positivity_fallbacks``); without one, a result negative by more than
+        round-off is reported (`pdebact.errors.SolverError`), never clipped.
         """
         h = _SDIRK_GAMMA * dt
         u1, rhs = self._stage_buffers(name, f)
         target = self.block.total(f)
-        if weights is not None:
-            self._cc = weights[0]
         u1 = self._stage_solve(name, f, h, u1)
         self._restore(name, u1, target)
         negative = kernels.extrapolate(f, u1, _SDIRK_R, rhs)  # rhs = f + r (u1 - f)
         if fallback is not None and self.block.any_negative(negative):
             self.positivity_fallbacks += 1
             return fallback(f, dt)
-        if weights is not None:
-            self._cc = weights[1]
         spare = self._spare.get(name)
         if spare is None or spare.shape != f.shape:
             spare = np.empty_like(f)
@@ -619,6 +613,32 @@ class ContinuumModel:
         else:
             self._rb = u2
         return u2
+
+    def _midpoint(self, name: str, f: np.ndarray, dt: float, weight=None) -> np.ndarray:
+        r"""Diffuse ``f`` over ``dt`` by the implicit midpoint rule, one backward-Euler solve of
+        half the step and an extrapolation: :math:`(1 - \tfrac{\Delta t}2 L)U = f`,
+        :math:`f \leftarrow 2U - f` (for a linear L the trapezoidal rule, Crank–Nicolson;
+        ``weight``: NBNL's c at t + dt/2, set as the weight of the diffusion). Second order,
+        A-stable; ≥ 0 where :math:`\tfrac{\Delta t}2 \max_P\sum_{faces}\Gamma_f/h_f^2 \le 1`
+        (then U ≥ f/2); a result negative by more than round-off is reported
+        (`pdebact.errors.SolverError`), never clipped. Returns the new field (also set)."""
+        u, _ = self._stage_buffers(name, f)
+        target = self.block.total(f)
+        if weight is not None:
+            self._cc = weight
+        u = self._stage_solve(name, f, 0.5 * dt, u)
+        self._restore(name, u, target)
+        spare = self._spare.get(name)
+        if spare is None or spare.shape != f.shape:
+            spare = np.empty_like(f)
+        kernels.extrapolate(f, u, 2.0, spare)  # 2U - f
+        self._restore(name, spare, target, second_stage=True)
+        self._spare[name] = f  # the old field's array is the next step's output
+        if name == "c":
+            self._cc = spare
+        else:
+            self._rb = spare
+        return spare
 
     def _mprk22(self, f: np.ndarray, dt: float) -> np.ndarray:
         r"""Diffuse the nutrient f over ``dt`` by MPRK22 (modified Patankar–Runge–Kutta, α = 1):

@@ -48,14 +48,14 @@ def test_observed_order(order, nonlinear):
     for p = 1 (measured :math:`|u_h - u_{ref}| = C(h - h_{ref})`, so e(h) is that times
     h/(h − h_ref)); for p = 2 it is (1/16)² of e(h/4) and left in.
 
-    Measured (h = 0.1, 0.05, 0.025): p = 1: 0.97, 0.99 (NB), 0.96, 0.98 (NBNL), extrapolated
-    1.00, 0.99; p = 2: 1.86, 1.92 and 1.87, 1.92, extrapolated 1.99, 1.96. Asserted: the finer
-    pair within 0.15 of p, its deviation smaller than the coarser pair's (the O(h) term shrinks)
-    unless both are within 0.05, and the extrapolated order within 0.08 of p (what is left is
-    the O(h²) term: its share of the finer pair's deviation, a quarter of the coarser one's
-    O(h²) part).
+    Measured (h = 0.05, 0.025, 0.0125): p = 1: 0.99, 0.99 (NB), 0.98, 0.99 (NBNL), extrapolated
+    1.00, 1.00; p = 2: 1.92, 1.96 and 1.94, 1.97, extrapolated 2.00, 2.01. (From h = 0.1 the
+    NBNL pair is 2.03, 1.94: two error terms of opposite sign still mix there, so the model of
+    e above starts at h = 0.05.) Asserted: the finer pair within 0.15 of p, its deviation
+    smaller than the coarser pair's (the O(h) term shrinks) unless both are within 0.05, and the
+    extrapolated order within 0.08 of p (what is left is the O(h²) term).
     """
-    dts = (0.1, 0.05, 0.025)
+    dts = (0.05, 0.025, 0.0125)
     ref = _run(_strip(order, dts[0] / 64, nonlinear=nonlinear))
     err = []
     for dt in dts:
@@ -121,11 +121,13 @@ def test_cosine_mode_amplification_is_exact(order, backend):
     r"""Pure diffusion (no growth) of a cosine mode of the no-flux grid: it is an eigenvector of
     the 5-point operator with :math:`\lambda = 4\sin^2(\pi m/2n)/h^2`, so after N steps its
     amplitude is exactly :math:`R(z)^N`, :math:`z = -\Delta t D\lambda`, with
-    :math:`R(z) = 1/(1 - z)` (backward Euler, order 1) or
-    :math:`R(z) = (1 + (1 - 2\gamma_s)z)/(1 - \gamma_s z)^2` (SDIRK2, order 2).
+    :math:`R(z) = 1/(1 - z)` (backward Euler, order 1), and for order 2
+    :math:`R(z) = (1 + (1 - 2\gamma_s)z)/(1 - \gamma_s z)^2` (SDIRK2, the nutrient) and
+    :math:`R(z) = (1 + z/2)/(1 - z/2)` (the midpoint rule, the bacteria).
 
-    Both fields, at D dt/h² = 12.5 (c: stiff, R < 0 for order 2) and 0.125 (ρ_B). Tolerance:
-    round-off of N direct solves, 1e-12 of the mode's amplitude.
+    Both fields, at D dt/h² = 12.5 (c: stiff, R < 0 for SDIRK2, and its second-stage right-hand
+    side stays ≥ 0 here, so no MPRK22 fallback) and 0.125 (ρ_B). Tolerance: round-off of N
+    direct solves, 1e-12 of the mode's amplitude.
     """
     n, L, dt, N = 16, 1.0, 0.05, 6
     h = L / n
@@ -143,18 +145,21 @@ def test_cosine_mode_amplification_is_exact(order, backend):
     for _ in range(N):
         m.step(dt)
 
-    def R(z):
+    def R(z, field):
         if order == 1:
             return 1.0 / (1.0 - z)
+        if field == "rho_b":
+            return (1.0 + 0.5 * z) / (1.0 - 0.5 * z)
         return (1.0 + (1.0 - 2.0 * GAMMA_S) * z) / (1.0 - GAMMA_S * z) ** 2
 
     def lam(k):
         return 4.0 * math.sin(math.pi * k / (2 * n)) ** 2 / h**2
 
-    g_c = R(-dt * D * lam(3)) ** N
-    g_b = R(-dt * D_B * (lam(2) + lam(1))) ** N
+    g_c = R(-dt * D * lam(3), "c") ** N
+    g_b = R(-dt * D_B * (lam(2) + lam(1)), "rho_b") ** N
     if order == 2:
-        assert R(-dt * D * lam(3)) < 0  # the stiff mode changes sign: not a trivial check
+        assert R(-dt * D * lam(3), "c") < 0  # the stiff mode changes sign: not a trivial check
+        assert m.positivity_fallbacks == 0
     np.testing.assert_allclose(m.c, 1.0 + 0.5 * g_c * mode_c, rtol=0, atol=1e-12)
     np.testing.assert_allclose(m.rho_b, 1.0 + 0.5 * g_b * mode_b, rtol=0, atol=1e-12)
 
@@ -184,10 +189,10 @@ def test_mass_and_positivity_at_the_papers_parameters_and_a_large_step(model):
 
 
 def test_second_stage_negatives_are_reported_not_clipped():
-    """A one-cell spike of ρ_B diffused with D dt/h² = 50: the second SDIRK2 stage's right-hand
-    side (1 + √2) U1 − √2 f is strongly negative at the spike and so is the result; the step
-    raises `SolverError` naming solver.time_order and scene.dt. The first-order step of the same
-    state stays ≥ 0."""
+    """A one-cell spike of ρ_B diffused with D_B dt/h² = 50: the midpoint rule's 2U − f, U the
+    backward-Euler solve over dt/2, is strongly negative at the spike; the step raises
+    `SolverError` naming solver.time_order and scene.dt. The first-order step of the same state
+    stays ≥ 0."""
     n, dt = 16, 0.05
     h = 1.0 / n
     eff = {"nutrient_diffusion": {"D": 0.1}, "bacteria_diffusion": {"D_B": 50 * h**2 / dt}}
@@ -271,7 +276,7 @@ def test_rough_nutrient_falls_back_to_mprk22_which_is_non_negative(backend):
     (counted), whose result is the dense-matrix evaluation of its formulas to round-off:
     :math:`c^{(1)} = (1 - \Delta t L)^{-1}f`, :math:`w = 1 + f/c^{(1)}`,
     :math:`c^{n+1} = w^{-1}(w^{-1} - \tfrac{\Delta t}2 L)^{-1} f` — non-negative, Σc kept. The
-    bacteria (D_B dt/h² = 0.125) stay on SDIRK2, whose amplification of a uniform field is 1."""
+    bacteria (D_B dt/h² = 0.125, the midpoint rule) keep their uniform field."""
     n, dt = 8, 0.05
     h = 1.0 / n
     D = 12.5 * h**2 / dt
