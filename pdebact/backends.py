@@ -17,15 +17,21 @@ from __future__ import annotations
 #: spectral: 144 (linear bacteria diffusion: direct solves and the nutrient's PCG) and 201
 #: (nonlinear: PCG with face-coefficient arrays) at 256², 512² and 2048². Each charge keeps a
 #: margin of 10–20 %.
+#: ``solver.time_order = 2`` on the spectral layer holds stage arrays and, for the nutrient's
+#: MPRK22 (always with noise), the PCG's work arrays: traced peaks (``tracemalloc``, build and
+#: three steps of snb-front at 256², MPRK22 taken) 170 (linear) and 243 (nonlinear) against 146
+#: and 203 for time_order = 1 (2026-12-17); charged with the same margin.
 BYTES_PER_CELL = {
     ("fipy", "cg"): 2500,
     ("fipy", "lu"): 4000,
     ("spectral", False): 160,
     ("spectral", True): 224,
+    ("spectral", False, 2): 200,
+    ("spectral", True, 2): 280,
 }
 
 
-def bytes_per_cell(backend: str, method: str, nonlinear: bool) -> int:
+def bytes_per_cell(backend: str, method: str, nonlinear: bool, time_order: int = 1) -> int:
     r"""Memory per grid cell of a continuum model.
 
     Parameters
@@ -36,8 +42,12 @@ def bytes_per_cell(backend: str, method: str, nonlinear: bool) -> int:
         The resolved linear method (FiPy's LU keeps its factors).
     nonlinear : bool
         Bacteria diffusion :math:`D_B\nabla\cdot(c\nabla\rho_B)` (NBNL, sNBNL).
+    time_order : {1, 2}
+        ``solver.time_order`` (its stage arrays; FiPy's charge covers them).
     """
     if backend == "spectral":
+        if time_order == 2:
+            return BYTES_PER_CELL[("spectral", bool(nonlinear), 2)]
         return BYTES_PER_CELL[("spectral", bool(nonlinear))]
     return BYTES_PER_CELL[("fipy", method)]
 

@@ -287,7 +287,7 @@ class ContinuumModel:
                 self.gamma = term.rate
         #: 1: the Lie step (module docstring, steps 1-3); 2: the Strang step (`step`)
         self.time_order = int(scene.solver.get("time_order", 1))
-        self._stage: dict[str, tuple[np.ndarray, np.ndarray]] = {}  # stage work arrays
+        self._stage: dict[str, tuple[np.ndarray, ...]] = {}  # stage work arrays
         self._c_sink: float | np.ndarray = 0.0  # time_order = 2: the nutrient solve's sink
         self._c_sink_array: np.ndarray | None = None
         #: time_order = 2: steps whose nutrient diffusion was MPRK22 (`_sdirk2`, `_mprk22`)
@@ -575,7 +575,7 @@ class ContinuumModel:
         if "rho_b" in self.equations:
             weight = None
             if self._nonlinear:  # c at t + dt/2, to O(dt²)
-                weight = self._stage_buffers("c_mid", c_new)[0]
+                (weight,) = self._stage_buffers("c_mid", c_new, 1)
                 kernels.extrapolate(c_old, c_new, 0.5, weight)
             self._midpoint("rho_b", self._rb, dt, weight)
         self._cc = c_new
@@ -622,7 +622,7 @@ class ContinuumModel:
         A-stable; ≥ 0 where :math:`\tfrac{\Delta t}2 \max_P\sum_{faces}\Gamma_f/h_f^2 \le 1`
         (then U ≥ f/2); a result negative by more than round-off is reported
         (`pdebact.errors.SolverError`), never clipped. Returns the new field (also set)."""
-        u, _ = self._stage_buffers(name, f)
+        (u,) = self._stage_buffers(name, f, 1)
         target = self.block.total(f)
         if weight is not None:
             self._cc = weight
@@ -680,12 +680,12 @@ class ContinuumModel:
         self._cc = y
         return y
 
-    def _stage_buffers(self, name: str, f: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Two work arrays shaped like f, kept between steps."""
+    def _stage_buffers(self, name: str, f: np.ndarray, count: int = 2) -> tuple[np.ndarray, ...]:
+        """``count`` work arrays shaped like f, kept between steps (per ``name``)."""
         bufs = self._stage.get(name)
-        if bufs is None or bufs[0].shape != f.shape:
-            bufs = self._stage[name] = (np.empty_like(f), np.empty_like(f))
-        return bufs
+        if bufs is None or len(bufs) < count or bufs[0].shape != f.shape:
+            bufs = self._stage[name] = tuple(np.empty_like(f) for _ in range(count))
+        return bufs[:count]
 
     def _stage_solve(self, name: str, b: np.ndarray, dt: float, out: np.ndarray) -> np.ndarray:
         """One backward-Euler solve of ``name``'s equation from ``b`` (into ``out`` on the

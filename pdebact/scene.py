@@ -470,7 +470,9 @@ def memory_needed(domain: Mapping, solver: Mapping, effects: Mapping, dt: float)
     backend, linear method and model (`pdebact.backends.bytes_per_cell`)."""
     from .backends import bytes_per_cell
 
-    per_cell = bytes_per_cell(*continuum_solver(domain, solver, effects, dt))
+    per_cell = bytes_per_cell(
+        *continuum_solver(domain, solver, effects, dt), time_order=solver.get("time_order", 1)
+    )
     return domain["nx"] * domain["ny"] * per_cell
 
 

@@ -202,8 +202,9 @@ def test_memory_auto_mean_field_nbnl_is_charged_as_fipy(eight_gib):
     assert sc.solver.method == "cg"
 
 
+@pytest.mark.parametrize("time_order", [1, 2])
 @pytest.mark.parametrize("nonlinear", [False, True], ids=["sNB", "sNBNL"])
-def test_spectral_bytes_per_cell_cover_what_is_measured(nonlinear):
+def test_spectral_bytes_per_cell_cover_what_is_measured(nonlinear, time_order):
     """The charge per cell is at least the traced peak of building and stepping the model (numpy
     arrays are traced by tracemalloc; pocketfft's own buffers are not, so the README's RSS
     measurement is the reference and this checks the charge cannot fall below the arrays)."""
@@ -215,6 +216,7 @@ def test_spectral_bytes_per_cell_cover_what_is_measured(nonlinear):
     n = 256
     over = {"domain.nx": n, "domain.ny": n, "solver.backend": "spectral", "output.png": False}
     over["effects.bacteria_diffusion.nonlinear"] = nonlinear
+    over["solver.time_order"] = time_order  # 2: the nutrient by MPRK22 (noise), its PCG arrays
     sc = load_scene("snb-front", overrides=over)
     warm = pdebact.build(sc)
     for _ in range(3):  # compile every kernel these steps use (and fill numba's caches) first
@@ -230,6 +232,6 @@ def test_spectral_bytes_per_cell_cover_what_is_measured(nonlinear):
     finally:
         tracemalloc.stop()
     measured = peak / n**2
-    charged = bytes_per_cell("spectral", "cg", nonlinear)
-    assert measured <= charged  # measured 147 (sNB), 205 (sNBNL)
+    charged = bytes_per_cell("spectral", "cg", nonlinear, time_order)
+    assert measured <= charged  # measured 147 (sNB), 205 (sNBNL); order 2: 170, 243
     assert charged <= 1.3 * measured  # and not a blanket over-estimate

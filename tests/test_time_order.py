@@ -70,7 +70,7 @@ def test_observed_order(order, nonlinear):
 
 def test_second_order_is_more_accurate_at_the_default_step():
     """At dt = 0.05 the second-order step's ρ_B error is ≥ 10× below the first-order one's
-    (measured 18×): the point of the scheme is its constant, not only its order."""
+    (measured 17×): the point of the scheme is its constant, not only its order."""
     ref = _run(_strip(2, 0.05 / 64))
     e1 = np.abs(_run(_strip(1, 0.05)) - ref).max()
     e2 = np.abs(_run(_strip(2, 0.05)) - ref).max()
