@@ -186,6 +186,8 @@ def test_rank_blocks_compute_the_whole_grid_step(nprocs):
     k, wscale, dt = 1.0 + 1e-3, 0.05, 0.05
 
     whole = WholeGrid()
+    f2 = f0.copy()
+    want_raw2, want_clip2 = whole.raw_and_clip_sum(f2)  # time_order = 2's restore
     f, gain = f0.copy(), np.zeros_like(f0)
     want_clip = whole.clip_sum(f, w0, wscale)
     want_gain = whole.scale_gain(f, k, w0, wscale, gain, dt)
@@ -196,13 +198,21 @@ def test_rank_blocks_compute_the_whole_grid_step(nprocs):
         gids, owned = slabs[comm.rank]
         blk = RankBlock(comm, gids, owned)
         fl, wl, gl = f0[gids].copy(), w0[gids].copy(), np.zeros(gids.size)
+        f2l = f0[gids].copy()
+        sums2 = blk.raw_and_clip_sum(f2l)
+        # one rank's negative entry is seen by all (SDIRK2's fallback decision is collective)
+        neg = (blk.any_negative(-1.0 if comm.rank == 0 else 0.0), blk.any_negative(0.0))
         clip = blk.clip_sum(fl, wl, wscale)
         g = blk.scale_gain(fl, k, wl, wscale, gl, dt)
-        return clip, g, blk.total(fl), fl, gl, blk.gather(fl, ny * nx), blk.allgather(gl, ny * nx)
+        out = clip, g, blk.total(fl), fl, gl, blk.gather(fl, ny * nx), blk.allgather(gl, ny * nx)
+        return (*out, sums2, f2l, neg)
 
     results = run_ranks(nprocs, fn)
-    for rank, (clip, g, total, fl, gl, gathered, allg) in enumerate(results):
+    for rank, (clip, g, total, fl, gl, gathered, allg, sums2, f2l, neg) in enumerate(results):
         gids = slabs[rank][0]
+        assert sums2 == pytest.approx((want_raw2, want_clip2), rel=1e-14)
+        np.testing.assert_array_equal(bits(f2l), bits(f2[gids]))
+        assert neg == (True, False)
         # totals: sums over owned cells, in another order (round-off)
         assert clip == pytest.approx(want_clip, rel=1e-14)
         assert g == pytest.approx(want_gain, rel=1e-14)
