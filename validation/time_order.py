@@ -116,9 +116,11 @@ def _fused_nb(pde):
                 out = np.empty_like(data)
                 c, r = data[0], data[1]
                 for i in range(nx):
-                    im, ip = max(i - 1, 0), min(i + 1, nx - 1)
+                    im = i - 1 if i > 0 else 0
+                    ip = i + 1 if i < nx - 1 else nx - 1
                     for j in range(ny):
-                        jm, jp = max(j - 1, 0), min(j + 1, ny - 1)
+                        jm = j - 1 if j > 0 else 0
+                        jp = j + 1 if j < ny - 1 else ny - 1
                         cc, rr = c[i, j], r[i, j]
                         lc = (c[im, j] + c[ip, j] - 2 * cc) * ix2
                         lc += (c[i, jm] + c[i, jp] - 2 * cc) * iy2
