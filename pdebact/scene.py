@@ -65,7 +65,7 @@ SOLVER_SCHEMA = {
         "int",
         default=1,
         choices=(1, 2),
-        doc="continuum step: 1 (Lie splitting, ≥ 0 for any dt) or 2 (Strang, SDIRK2 diffusion)",
+        doc="continuum step: 1 (Lie splitting, ≥ 0 for any dt) or 2 (Strang, second order)",
     ),
 }
 
