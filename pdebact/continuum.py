@@ -56,9 +56,11 @@ same implicit solves:
    :math:`(1 - \tfrac{\Delta t}2 L)U = \rho_B`, :math:`\rho_B \leftarrow 2U - \rho_B`
    (Crank–Nicolson for a linear L), :math:`L = D_B\nabla^2`, or
    :math:`D_B\nabla\cdot(\max(c,0)_{face}\nabla)` with c at t + Δt/2,
-   :math:`(c^{old} + c^{new})/2`. Every solve is a backward-Euler solve of the kind steps 2-3
-   make (same operator, no source; with constant coefficients the direct solve, factorised
-   once), followed by the same clip, restore of Σf and fix-up record;
+   :math:`(c^{old} + c^{new})/2`; where 2U − ρ_B has a negative entry, MPRK22 with the same
+   weight instead (counted as the bacteria's ``positivity_fallbacks``). Every solve is a
+   backward-Euler solve of the kind steps 2-3 make (same operator, no source, a sink only in
+   MPRK22's second stage; with constant coefficients the direct solve, factorised once),
+   followed by the same clip, restore of Σf and fix-up record;
 4. **reaction** over Δt/2, exact; 5. **noise** over Δt/2 (keyed by 2 × step + 1).
 
 Why this scheme. Each sub-flow is second order (the reaction exact; SDIRK2, MPRK22 and the
@@ -80,11 +82,11 @@ order of 1.3-1.6 there), hence only the fallback. No second-order linear scheme 
 for every Δt (Bolley–Crouzeix): here the reaction, MPRK22 (a nonlinear scheme) and SDIRK2's
 first stage are; SDIRK2's second stage is where :math:`(\sqrt2 - 1)\Delta t\,\max_P
 \sum_{faces}\Gamma_f/h_f^2 \le 1` and the midpoint rule where :math:`\tfrac{\Delta t}2\max_P
-\sum_{faces}\Gamma_f/h_f^2 \le 1`: for ρ_B at the paper's D_B = 5e-4, dx = 0.02 up to
-Δt = 0.4 (NBNL: D_B max c in place of D_B). Beyond, a bacteria result negative by more than the
-solve's round-off ends the run with a `SolverError` naming ``scene.dt`` and
-``solver.time_order``: it is never clipped silently. With noise, the noise's half steps are
-placed symmetrically around the deterministic step.
+\sum_{faces}\Gamma_f/h_f^2 \le 1` (for ρ_B at the paper's D_B = 5e-4, dx = 0.02 up to
+Δt = 0.4; NBNL: D_B max c in place of D_B, so Δt = 0.025 at C0 = 16). Where they would go
+negative the step is MPRK22's, counted: a negative value is never clipped silently (a clip
+beyond the solve's residual still ends the run, `pdebact.guard.FixUpLog`). With noise, the
+noise's half steps are placed symmetrically around the deterministic step.
 
 With ``solver.backend = "petsc"`` the grid is split over the MPI ranks (FiPy's PETSc suite):
 each rank holds and steps its slab of rows plus two ghost rows, the totals of steps 2–3 are sums
@@ -102,7 +104,6 @@ import numpy as np
 
 from . import fvm, kernels, stepping
 from .backends import choose_backend, choose_linear_method  # noqa: F401 (re-exported)
-from .errors import SolverError
 from .guard import FixUpLog
 from .keyed_noise import keyed_demographic_step
 from .mpi import SerialComm, world
@@ -130,7 +131,6 @@ def initial_fields(
 _EMPTY = np.empty(0)  # "no weights" for `kernels.clip_sum`
 _SDIRK_GAMMA = 1.0 - 1.0 / np.sqrt(2.0)  # the L-stable two-stage SDIRK2 (`ContinuumModel._sdirk2`)
 _SDIRK_R = (1.0 - _SDIRK_GAMMA) / _SDIRK_GAMMA  # = 1 + √2
-_FIELD_NAMES = {"c": "c", "rho_b": "rho_B"}
 
 
 class WholeGrid:
@@ -157,6 +157,10 @@ class WholeGrid:
     def any_negative(self, local: float) -> bool:
         """Whether a sum of negative parts (this process's, ≤ 0) is < 0 on any process."""
         return local < 0.0
+
+    def maximum(self, f: np.ndarray) -> float:
+        """max f over the grid."""
+        return float(f.max())
 
     def raw_and_clip_sum(self, f: np.ndarray) -> tuple[float, float]:
         """(Σ f, Σ f after clipping f to ≥ 0 in place) over the grid (`kernels.clip_sums`)."""
@@ -200,6 +204,10 @@ class RankBlock(WholeGrid):
 
     def any_negative(self, local: float) -> bool:
         return float(self.comm.allreduce(min(local, 0.0))) < 0.0
+
+    def maximum(self, f: np.ndarray) -> float:
+        o = self.owned
+        return max(self.comm.allgather(float(f[o].max()) if f[o].size else -np.inf))
 
     def raw_and_clip_sum(self, f: np.ndarray) -> tuple[float, float]:
         o = self.owned
@@ -288,13 +296,16 @@ class ContinuumModel:
         #: 1: the Lie step (module docstring, steps 1-3); 2: the Strang step (`step`)
         self.time_order = int(scene.solver.get("time_order", 1))
         self._stage: dict[str, tuple[np.ndarray, ...]] = {}  # stage work arrays
-        self._c_sink: float | np.ndarray = 0.0  # time_order = 2: the nutrient solve's sink
-        self._c_sink_array: np.ndarray | None = None
-        #: time_order = 2: steps whose nutrient diffusion was MPRK22 (`_sdirk2`, `_mprk22`)
+        # time_order = 2: each field's solve has a sink, 0 but in MPRK22's second stage
+        self._sink: dict[str, float | np.ndarray] = {"c": 0.0, "rho_b": 0.0}
+        self._sink_array: dict[str, np.ndarray] = {}
+        #: time_order = 2: steps whose diffusion of c / ρ_B was MPRK22 (`_mprk22`)
         self.positivity_fallbacks = 0
-        self._c_diffusion = next(
-            (t.coeff for t in spec.terms["c"] if isinstance(t, Diffusion)), 0.0
-        )
+        self.bacteria_fallbacks = 0
+        self._diffusivity = {
+            f: next((t.coeff for t in spec.terms[f] if isinstance(t, Diffusion)), 0.0)
+            for f in ("c", "rho_b")
+        }
         self._nonlinear = any(
             isinstance(t, Diffusion) and t.weight is not None for t in spec.terms["rho_b"]
         )
@@ -324,7 +335,7 @@ class ContinuumModel:
             self.equations["c"] = SpectralEquation(
                 self.grid,
                 diffusion=c_diff[0].coeff if c_diff else None,
-                sink=(lambda: self._c_sink) if split else (
+                sink=(lambda: self._sink["c"]) if split else (
                     self._nutrient_sink if self.gamma > 0 else None),
                 tolerance=tol, max_iterations=maxit, name="c",
             )  # fmt: skip
@@ -338,6 +349,7 @@ class ContinuumModel:
                 self.grid,
                 diffusion=b_diff[0].coeff if b_diff else None,
                 weight=weight,
+                sink=(lambda: self._sink["rho_b"]) if split else None,
                 source=(lambda: self._transfer) if has_source else None,
                 tolerance=tol, max_iterations=maxit, name="rho_B",
             )  # fmt: skip
@@ -360,14 +372,16 @@ class ContinuumModel:
         rb_var = fvm.cell_field(g, "rho_B", self._rb)
         c_var = fvm.cell_field(g, "c", self._cc)
         tr_var = fvm.cell_field(g, "transfer", 0.0)
-        k_var = fvm.cell_field(g, "k", 0.0)  # time_order = 2: the nutrient's Patankar diagonal
+        # time_order = 2: the Patankar diagonal of MPRK22's second stage (`_mprk22`)
+        k_vars = {f: fvm.cell_field(g, f"k_{f}", 0.0) for f in ("c", "rho_b")}
 
         def sync() -> None:
             fvm.set_values(rb_var, self._rb)
             fvm.set_values(c_var, self._cc)
             fvm.set_values(tr_var, self._transfer)
             if split:
-                fvm.set_values(k_var, self._c_sink)
+                for f, var in k_vars.items():
+                    fvm.set_values(var, self._sink[f])
 
         split = self.time_order == 2  # diffusion only: the reaction is its own exact sub-step
         c_diff = [t for t in spec.terms["c"] if isinstance(t, Diffusion)]
@@ -375,7 +389,7 @@ class ContinuumModel:
             eq = fvm.ImplicitEquation(
                 c_var,
                 diffusion=c_diff[0].coeff if c_diff else None,
-                sink=k_var if split else (self.gamma * rb_var if self.gamma > 0 else None),
+                sink=k_vars["c"] if split else (self.gamma * rb_var if self.gamma > 0 else None),
                 solver=solver,
             )
             self.equations["c"] = fvm.FipyEquation(eq, sync)
@@ -389,6 +403,7 @@ class ContinuumModel:
             eq = fvm.ImplicitEquation(
                 rb_var,
                 diffusion=coeff,
+                sink=k_vars["rho_b"] if split else None,
                 source=tr_var if has_transfer else None,
                 solver=solver,
             )
@@ -494,6 +509,8 @@ class ContinuumModel:
         }
         if self.time_order == 2 and "c" in stats:
             stats["c"]["positivity_fallbacks"] = self.positivity_fallbacks
+        if self.time_order == 2 and "rho_b" in stats:
+            stats["rho_b"]["positivity_fallbacks"] = self.bacteria_fallbacks
         return stats
 
     # ------------------------------------------------------------------ stepping
@@ -569,9 +586,9 @@ class ContinuumModel:
         if "c" in self.equations:
             if self.noise_sigma is not None:  # noise leaves grid-scale spikes in c: see _mprk22
                 self.positivity_fallbacks += 1
-                c_new = self._mprk22(self._cc, dt)
+                c_new = self._mprk22("c", self._cc, dt)
             else:
-                c_new = self._sdirk2("c", self._cc, dt, fallback=self._mprk22)
+                c_new = self._sdirk2("c", self._cc, dt, fallback=True)
         if "rho_b" in self.equations:
             weight = None
             if self._nonlinear:  # c at t + dt/2, to O(dt²)
@@ -582,16 +599,15 @@ class ContinuumModel:
         if self.gamma > 0:
             kernels.logistic_transfer(self._rb, self._cc, 0.5 * dt * self.gamma)
 
-    def _sdirk2(self, name: str, f: np.ndarray, dt: float, fallback=None) -> np.ndarray:
+    def _sdirk2(self, name: str, f: np.ndarray, dt: float, fallback=False) -> np.ndarray:
         r"""Diffuse ``f`` over ``dt`` by the two-stage L-stable SDIRK2 (γ = 1 − 1/√2):
         :math:`(1 - \gamma\Delta t L)U_1 = f`, :math:`(1 - \gamma\Delta t L)U_2 = f + r(U_1 - f)`,
         :math:`r = (1 - \gamma)/\gamma = 1 + \sqrt2`; returns U_2 and makes it the field.
 
         After each stage the total is restored to Σf (the clip and rescale of the first-order
-        step, recorded in `fixup`). The second stage's right-hand side may be negative: then,
-        with a ``fallback`` (the nutrient: `_mprk22`), the step is taken by it instead and
-        counted (``positivity_fallbacks``); without one, a result negative by more than
-        round-off is reported (`pdebact.errors.SolverError`), never clipped.
+        step, recorded in `fixup`). The second stage's right-hand side may be negative (then
+        U_2 may be): with ``fallback`` the step is then taken by `_mprk22` instead and counted
+        (``positivity_fallbacks``).
         """
         h = _SDIRK_GAMMA * dt
         u1, rhs = self._stage_buffers(name, f)
@@ -599,14 +615,14 @@ class ContinuumModel:
         u1 = self._stage_solve(name, f, h, u1)
         self._restore(name, u1, target)
         negative = kernels.extrapolate(f, u1, _SDIRK_R, rhs)  # rhs = f + r (u1 - f)
-        if fallback is not None and self.block.any_negative(negative):
+        if fallback and self.block.any_negative(negative):
             self.positivity_fallbacks += 1
-            return fallback(f, dt)
+            return self._mprk22(name, f, dt)
         spare = self._spare.get(name)
         if spare is None or spare.shape != f.shape:
             spare = np.empty_like(f)
         u2 = self._stage_solve(name, rhs, h, spare)
-        self._restore(name, u2, target, second_stage=True)
+        self._restore(name, u2, target)
         self._spare[name] = f  # the old field's array is the next step's output
         if name == "c":
             self._cc = u2
@@ -620,8 +636,9 @@ class ContinuumModel:
         :math:`f \leftarrow 2U - f` (for a linear L the trapezoidal rule, Crank–Nicolson;
         ``weight``: NBNL's c at t + dt/2, set as the weight of the diffusion). Second order,
         A-stable; ≥ 0 where :math:`\tfrac{\Delta t}2 \max_P\sum_{faces}\Gamma_f/h_f^2 \le 1`
-        (then U ≥ f/2); a result negative by more than round-off is reported
-        (`pdebact.errors.SolverError`), never clipped. Returns the new field (also set)."""
+        (then U ≥ f/2). Where 2U − f has a negative entry the step is taken by `_mprk22`
+        instead (same weight), counted as ``bacteria_fallbacks``. Returns the new field (also
+        set)."""
         (u,) = self._stage_buffers(name, f, 1)
         target = self.block.total(f)
         if weight is not None:
@@ -631,8 +648,11 @@ class ContinuumModel:
         spare = self._spare.get(name)
         if spare is None or spare.shape != f.shape:
             spare = np.empty_like(f)
-        kernels.extrapolate(f, u, 2.0, spare)  # 2U - f
-        self._restore(name, spare, target, second_stage=True)
+        negative = kernels.extrapolate(f, u, 2.0, spare)  # 2U - f
+        if self.block.any_negative(negative):
+            self.bacteria_fallbacks += 1
+            return self._mprk22(name, f, dt, weight)
+        self._restore(name, spare, target)
         self._spare[name] = f  # the old field's array is the next step's output
         if name == "c":
             self._cc = spare
@@ -640,44 +660,51 @@ class ContinuumModel:
             self._rb = spare
         return spare
 
-    def _mprk22(self, f: np.ndarray, dt: float) -> np.ndarray:
-        r"""Diffuse the nutrient f over ``dt`` by MPRK22 (modified Patankar–Runge–Kutta, α = 1):
-        non-negative and conservative for any dt, second order. Returns the new field (also
-        made the nutrient field).
+    def _mprk22(self, name: str, f: np.ndarray, dt: float, weight=None) -> np.ndarray:
+        r"""Diffuse f over ``dt`` by MPRK22 (modified Patankar–Runge–Kutta, α = 1): non-negative
+        and conservative for any dt, second order. Returns the new field (also set).
 
-        Stage 1, backward Euler over dt: :math:`(1 - \Delta t L)c^{(1)} = f`. Stage 2, Heun's
-        step with every flux weighted by the Patankar factor :math:`c^{n+1}_j / c^{(1)}_j` of
-        the cell it leaves: :math:`c^{n+1} = f + \tfrac{\Delta t}2 L(w \odot c^{n+1})`,
-        :math:`w = 1 + f/c^{(1)}`, i.e. :math:`(w^{-1} - \tfrac{\Delta t}2 L)\,y = f`,
-        :math:`c^{n+1} = y/w`: a symmetric M-matrix, so c ≥ 0, and Σc is kept (L conserves).
-        Since :math:`f_P \le (1 + \Delta t\sigma_P)c^{(1)}_P` (σ_P = Σ_faces D/h_f²),
+        Stage 1, backward Euler over dt: :math:`(1 - \Delta t L)f^{(1)} = f`. Stage 2, Heun's
+        step with every flux weighted by the Patankar factor :math:`f^{n+1}_j / f^{(1)}_j` of
+        the cell it leaves: :math:`f^{n+1} = f + \tfrac{\Delta t}2 L(w \odot f^{n+1})`,
+        :math:`w = 1 + f/f^{(1)}`, i.e. :math:`(w^{-1} - \tfrac{\Delta t}2 L)\,y = f`,
+        :math:`f^{n+1} = y/w`: a symmetric M-matrix, so f ≥ 0, and Σf is kept (L conserves).
+        Since :math:`f_P \le (1 + \Delta t\sigma_P)f^{(1)}_P` (σ_P = Σ_faces Γ_f/h_f²),
         :math:`w \le w_{max} = 2 + \Delta t \max\sigma`; the system is solved in the form of
         every other solve, :math:`(1 + \tau k)y - \tau L y = w_{max} f` with
-        :math:`\tau = w_{max}\Delta t/2`, :math:`k = (w_{max}/w - 1)/\tau \ge 0`.
+        :math:`\tau = w_{max}\Delta t/2`, :math:`k = (w_{max}/w - 1)/\tau \ge 0`. ``weight``
+        (NBNL's ρ_B): c at t + dt/2, the diffusion's weight in both stages (the coefficient
+        frozen at the midpoint keeps the second order), Γ ≤ D_B max c.
         """
         block = self.block
-        D = self._c_diffusion
+        D = self._diffusivity[name]
+        if weight is not None:
+            self._cc = weight
+            D *= max(block.maximum(weight), 0.0)
         w_max = 2.0 + dt * 2.0 * D * (1.0 / self.grid.dx**2 + 1.0 / self.grid.dy**2)
         tau = 0.5 * w_max * dt
-        c1, b = self._stage_buffers("c", f)
+        f1, b = self._stage_buffers(name, f)
         target = block.total(f)
-        self._c_sink = 0.0
-        c1 = self._stage_solve("c", f, dt, c1)
-        self._restore("c", c1, target)
-        if self._c_sink_array is None or self._c_sink_array.shape != f.shape:
-            self._c_sink_array = np.empty_like(f)
-        k = self._c_sink_array
-        kernels.patankar_system(f, c1, w_max, tau, k, b)  # k, and b = w_max f
-        self._c_sink = k
-        spare = self._spare.get("c")
+        self._sink[name] = 0.0
+        f1 = self._stage_solve(name, f, dt, f1)
+        self._restore(name, f1, target)
+        k = self._sink_array.get(name)
+        if k is None or k.shape != f.shape:
+            k = self._sink_array[name] = np.empty_like(f)
+        kernels.patankar_system(f, f1, w_max, tau, k, b)  # k, and b = w_max f
+        self._sink[name] = k
+        spare = self._spare.get(name)
         if spare is None or spare.shape != f.shape:
             spare = np.empty_like(f)
-        y = self._stage_solve("c", b, tau, spare)
-        kernels.patankar_unscale(y, k, w_max, tau)  # c = y / w = y (1 + τ k)/w_max
-        self._restore("c", y, target)
-        self._c_sink = 0.0
-        self._spare["c"] = f
-        self._cc = y
+        y = self._stage_solve(name, b, tau, spare)
+        kernels.patankar_unscale(y, k, w_max, tau)  # f = y / w = y (1 + τ k)/w_max
+        self._restore(name, y, target)
+        self._sink[name] = 0.0
+        self._spare[name] = f
+        if name == "c":
+            self._cc = y
+        else:
+            self._rb = y
         return y
 
     def _stage_buffers(self, name: str, f: np.ndarray, count: int = 2) -> tuple[np.ndarray, ...]:
@@ -695,23 +722,10 @@ class ContinuumModel:
             return eq.solve(b, dt)
         return eq.solve(b, dt, out=out)
 
-    def _restore(self, name: str, f: np.ndarray, target: float, second_stage=False) -> None:
-        """Clip f's negatives, rescale its total to ``target`` and record it (`_fix_up`); after
-        a second SDIRK2 stage, first refuse negatives beyond what the solve's round-off and
-        residual allow (half its `pdebact.guard.SolveReport.mass_budget`: the clip's share)."""
+    def _restore(self, name: str, f: np.ndarray, target: float) -> None:
+        """Clip f's negatives, rescale its total to ``target`` and record it (`_fix_up`: a clip
+        or rescale beyond what the last solve's residual allows ends the run)."""
         raw, total = self.block.raw_and_clip_sum(f)
-        if second_stage and target > 0.0:
-            report = self.equations[name].report
-            clipped = (total - raw) / target
-            allowed = 0.5 * report.mass_budget if report is not None else 0.0
-            if clipped > allowed:
-                raise SolverError(
-                    _FIELD_NAMES[name],
-                    f"of the second-order step (solver.time_order = 2) left {clipped:.3g} of "
-                    f"the total negative, more than its round-off allows ({allowed:.3g})",
-                    "rerun with a smaller scene.dt, or solver.time_order = 1 (non-negative "
-                    "for any dt)",
-                )
         if total > 0.0 and target > 0.0:
             self._fix_up(name, raw, target / total, target)
             kernels.scale(f, target / total)

@@ -201,7 +201,8 @@ def test_rank_blocks_compute_the_whole_grid_step(nprocs):
         f2l = f0[gids].copy()
         sums2 = blk.raw_and_clip_sum(f2l)
         # one rank's negative entry is seen by all (SDIRK2's fallback decision is collective)
-        neg = (blk.any_negative(-1.0 if comm.rank == 0 else 0.0), blk.any_negative(0.0))
+        neg = (blk.any_negative(-1.0 if comm.rank == 0 else 0.0), blk.any_negative(0.0),
+               blk.maximum(f0[gids]))  # fmt: skip
         clip = blk.clip_sum(fl, wl, wscale)
         g = blk.scale_gain(fl, k, wl, wscale, gl, dt)
         out = clip, g, blk.total(fl), fl, gl, blk.gather(fl, ny * nx), blk.allgather(gl, ny * nx)
@@ -212,7 +213,7 @@ def test_rank_blocks_compute_the_whole_grid_step(nprocs):
         gids = slabs[rank][0]
         assert sums2 == pytest.approx((want_raw2, want_clip2), rel=1e-14)
         np.testing.assert_array_equal(bits(f2l), bits(f2[gids]))
-        assert neg == (True, False)
+        assert neg == (True, False, f0.max())
         # totals: sums over owned cells, in another order (round-off)
         assert clip == pytest.approx(want_clip, rel=1e-14)
         assert g == pytest.approx(want_gain, rel=1e-14)

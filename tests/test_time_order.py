@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 
 import pdebact
-from pdebact.errors import SceneError, SolverError
+from pdebact.errors import SceneError
 from tests.helpers import small_scene, strip_scene
 
 GAMMA_S = 1.0 - 1.0 / math.sqrt(2.0)
@@ -188,26 +188,40 @@ def test_mass_and_positivity_at_the_papers_parameters_and_a_large_step(model):
         assert fix["fixup"]["max_budget_used"] <= 1.0, name
 
 
-def test_second_stage_negatives_are_reported_not_clipped():
-    """A one-cell spike of ρ_B diffused with D_B dt/h² = 50: the midpoint rule's 2U − f, U the
-    backward-Euler solve over dt/2, is strongly negative at the spike; the step raises
-    `SolverError` naming solver.time_order and scene.dt. The first-order step of the same state
-    stays ≥ 0."""
-    n, dt = 16, 0.05
+@pytest.mark.parametrize("backend", ["spectral", "fipy"])
+def test_bacteria_spike_falls_back_to_mprk22(backend):
+    r"""A one-cell spike of ρ_B diffused with D_B dt/h² = 50: the midpoint rule's 2U − f, U the
+    backward-Euler solve over dt/2, is strongly negative at the spike, so the bacteria's step is
+    MPRK22 (counted), equal to its formulas in dense matrices (as for the nutrient below),
+    non-negative and conservative. The first-order step of the same state stays ≥ 0 too."""
+    n, dt = 8, 0.05
     h = 1.0 / n
-    eff = {"nutrient_diffusion": {"D": 0.1}, "bacteria_diffusion": {"D_B": 50 * h**2 / dt}}
-    rb = np.zeros(n * n)
+    D_B = 50 * h**2 / dt
+    eff = {"nutrient_diffusion": {"D": 0.1}, "bacteria_diffusion": {"D_B": D_B}}
+    rb = np.full(n * n, 1e-6)
     rb[n * n // 2 + n // 2] = 1.0
     for order in (1, 2):
-        m = pdebact.build(small_scene(eff, n=n, L=1.0, dt=dt, **{"solver.time_order": order}))
+        kw = {"solver.time_order": order, "solver.tolerance": 1e-13, "solver.backend": backend}
+        if backend == "fipy":
+            kw["solver.method"] = "lu"  # spectral: MPRK22's second stage is PCG
+        m = pdebact.build(small_scene(eff, n=n, L=1.0, dt=dt, **kw))
         m.set_fields(rb, np.ones(n * n))
-        if order == 1:
-            m.step(dt)
-            assert m.rho_b.min() >= 0.0
-            continue
-        with pytest.raises(SolverError, match="solver.time_order = 2") as info:
-            m.step(dt)
-        assert "scene.dt" in str(info.value) and "\n" not in str(info.value)
+        m.step(dt)
+        assert m.rho_b.min() > 0.0 and abs(m.rho_b.sum() - rb.sum()) <= 1e-14 * rb.sum()
+    assert (m.bacteria_fallbacks, m.positivity_fallbacks) == (1, 0)
+    assert m.solver_stats()["rho_b"]["positivity_fallbacks"] == 1
+    L = D_B * _laplacian(n, h)
+    u = np.linalg.solve(np.eye(n * n) - 0.5 * dt * L, rb)
+    assert (2 * u - rb).min() < -0.1  # the midpoint rule itself would have gone negative
+    np.testing.assert_allclose(m.rho_b, _mprk22_dense(L, rb, dt), rtol=1e-11, atol=1e-15)
+
+
+def _mprk22_dense(L: np.ndarray, f: np.ndarray, dt: float) -> np.ndarray:
+    """MPRK22 of f' = L f in dense matrices: f1 = (1 − dt L)⁻¹ f, w = 1 + f/f1,
+    f_new = w⁻¹ (w⁻¹ − dt/2 L)⁻¹ f."""
+    f1 = np.linalg.solve(np.eye(f.size) - dt * L, f)
+    w = 1.0 + f / f1
+    return np.linalg.solve(np.diag(1.0 / w) - 0.5 * dt * L, f) / w
 
 
 def test_agent_scenes_refuse_time_order_2():
@@ -292,10 +306,7 @@ def test_rough_nutrient_falls_back_to_mprk22_which_is_non_negative(backend):
     m.step(dt)
     assert m.positivity_fallbacks == 1
     L = D * _laplacian(n, h)
-    c1 = np.linalg.solve(np.eye(n * n) - dt * L, f)
-    w = 1.0 + f / c1
-    want = np.linalg.solve(np.diag(1.0 / w) - 0.5 * dt * L, f) / w
-    np.testing.assert_allclose(m.c, want, rtol=1e-11, atol=1e-15)
+    np.testing.assert_allclose(m.c, _mprk22_dense(L, f, dt), rtol=1e-11, atol=1e-15)
     assert m.c.min() > 0 and abs(m.c.sum() - f.sum()) <= 1e-14 * f.sum()
     np.testing.assert_allclose(m.rho_b, 0.5, rtol=1e-14)
     # SDIRK2 itself would have gone negative here: the fallback is needed
