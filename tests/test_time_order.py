@@ -164,17 +164,17 @@ def test_cosine_mode_amplification_is_exact(order, backend):
     np.testing.assert_allclose(m.rho_b, 1.0 + 0.5 * g_b * mode_b, rtol=0, atol=1e-12)
 
 
-@pytest.mark.parametrize("model", ["NB", "NBNL", "sNB"])
+@pytest.mark.parametrize("model", ["NB", "NBNL", "sNB", "sNBNL-C0=16"])
 def test_mass_and_positivity_at_the_papers_parameters_and_a_large_step(model):
     """D_B = 5e-4 (D_B c for NBNL), D = 0.1, γ = C0 = 1, a = 20, dx = 0.02, dt = 0.2
-    (D dt/dx² = 50): 100 steps from the paper's initial front. Σ(ρ_B + c) to round-off (1e-13),
-    both fields ≥ 0, no second-stage negatives (the run would raise), and the fix-up within its
-    budget."""
-    noise = 0.05 if model == "sNB" else None
+    (D dt/dx² = 50): 100 steps from the paper's initial front; and sNBNL at C0 = 16 (D_B C0
+    dt/dx² = 4: the bacteria's midpoint step falls back to MPRK22 where it would go negative).
+    Σ(ρ_B + c) to round-off (1e-13), both fields ≥ 0, the fix-up within its budget."""
+    noise = 0.05 if model.startswith("s") else None
     sc = strip_scene(
         D_B=5e-4, D=0.1, dx=0.02, Ly=4.0, b=0.5, nx=1 if model == "NBNL" else 8, dt=0.2,
-        t_end=20.0, every=20.0,
-        nonlinear=model == "NBNL", noise=noise,
+        t_end=20.0, every=20.0, C0=16.0 if "16" in model else 1.0,
+        nonlinear="NBNL" in model, noise=noise,
         **{"solver.time_order": 2},
     )  # fmt: skip
     m = pdebact.build(sc)
@@ -186,6 +186,8 @@ def test_mass_and_positivity_at_the_papers_parameters_and_a_large_step(model):
     assert m.rho_b.reshape(m.grid.ny, -1)[:, 0].sum() * m.grid.dy > 1.0  # moved on from 0.5
     for name, fix in m.solver_stats().items():
         assert fix["fixup"]["max_budget_used"] <= 1.0, name
+    if "16" in model:
+        assert m.bacteria_fallbacks > 0
 
 
 @pytest.mark.parametrize("backend", ["spectral", "fipy"])
