@@ -32,6 +32,62 @@ a |k − 1| beyond what the solve's residual allows ends the run too.
    are retired and far-field rows added at the top (`pdebact.window`); the noise of step 1 is
    keyed by the lab-frame cell.
 
+**Second order** (``solver.time_order = 2``). Steps 1-3 are a Lie splitting, first order in
+time with a large constant (the ρ_B error near a front is ≈ 0.26·Δt at the paper's
+parameters). The second-order step is a Strang splitting of reaction and diffusion around the
+same implicit solves:
+
+1. **noise** over Δt/2 (with the noise effect; keyed by 2 × step);
+2. **reaction** over Δt/2, exact: in every cell :math:`\rho_B' = \gamma\rho_B c`,
+   :math:`c' = -\gamma\rho_B c` conserve :math:`s = \rho_B + c`, so
+   :math:`\rho_B \leftarrow s\rho_B/(cq + \rho_B)`, :math:`c \leftarrow s\,cq/(cq + \rho_B)`,
+   :math:`q = e^{-\gamma s\Delta t/2}` (`pdebact.kernels.logistic_transfer`): both ≥ 0 for any
+   Δt, c is never driven below 0, :math:`\rho_B + c` is kept per cell to a few ε;
+3. **diffusion** over Δt, c first, then ρ_B. The nutrient by the two-stage L-stable SDIRK2,
+   :math:`\gamma_s = 1 - 1/\sqrt2`: :math:`(1 - \gamma_s\Delta t L)U_1 = c`,
+   :math:`(1 - \gamma_s\Delta t L)U_2 = c + (1 + \sqrt2)(U_1 - c)`, c ← U_2,
+   :math:`L = D\nabla^2`. If the second stage's right-hand side has a negative entry (then U_2
+   may be negative), the nutrient's diffusion over this step is taken by MPRK22 instead
+   (`ContinuumModel._mprk22`: backward Euler over Δt, then a Patankar-weighted Heun step, one
+   symmetric M-matrix solve; non-negative and conservative for any Δt, second order), counted
+   as ``positivity_fallbacks`` in `solver_stats`. With noise the nutrient always takes MPRK22
+   (counted too): the noise leaves grid-scale spikes in c, and on the paper's sNB plate (128²,
+   dt = 0.05) every step needed the fallback. The bacteria by the implicit midpoint rule:
+   :math:`(1 - \tfrac{\Delta t}2 L)U = \rho_B`, :math:`\rho_B \leftarrow 2U - \rho_B`
+   (Crank–Nicolson for a linear L), :math:`L = D_B\nabla^2`, or
+   :math:`D_B\nabla\cdot(\max(c,0)_{face}\nabla)` with c at t + Δt/2,
+   :math:`(c^{old} + c^{new})/2`; where 2U − ρ_B has a negative entry, MPRK22 with the same
+   weight instead (counted as the bacteria's ``positivity_fallbacks``). Every solve is a
+   backward-Euler solve of the kind steps 2-3 make (same operator, no source, a sink only in
+   MPRK22's second stage; with constant coefficients the direct solve, factorised once),
+   followed by the same clip, restore of Σf and fix-up record;
+4. **reaction** over Δt/2, exact; 5. **noise** over Δt/2 (keyed by 2 × step + 1).
+
+Why this scheme. Each sub-flow is second order (the reaction exact; SDIRK2, MPRK22 and the
+midpoint rule of local error O(Δt³)) and the composition is symmetric, so the step is second
+order (tests: the observed order on a strip, the exact reaction, the exact amplification factors
+of a cosine mode, :math:`R(z) = (1 + (1 - 2\gamma_s)z)/(1 - \gamma_s z)^2` (SDIRK2) and
+:math:`(1 + z/2)/(1 - z/2)` (midpoint), :math:`z = -\Delta t\lambda`, MPRK22 against its formulas
+in dense matrices). L-stability (:math:`R(-\infty) = 0`) matters for the nutrient, whose
+:math:`D\Delta t/\Delta x^2` is ≫ 1 at the paper's steps: the midpoint rule (Crank–Nicolson, or a
+trapezoidal first stage as in TR-BDF2) would keep its grid-scale modes at an amplification
+≈ −1. For the bacteria :math:`D_B\Delta t/\Delta x^2` is small (0.06 at the paper's dt = 0.05,
+dx = 0.02), so the midpoint rule, one solve instead of two, is enough. Local extrapolation of the
+first-order step costs three steps per step and can go negative too; BDF2 needs the previous
+step (state beyond the fields). Taking the reaction out of the solves also makes the nutrient's
+solve a constant-coefficient one (direct instead of preconditioned CG). MPRK22 alone would do
+for c, but it is less accurate in the stiff regime (measured on the front of
+`tests/test_time_order.py` at D Δt/Δx² = 25 … 3: 1.3-3.4× SDIRK2's error of ρ_B, an observed
+order of 1.3-1.6 there), hence only the fallback. No second-order linear scheme is non-negative
+for every Δt (Bolley–Crouzeix): here the reaction, MPRK22 (a nonlinear scheme) and SDIRK2's
+first stage are; SDIRK2's second stage is where :math:`(\sqrt2 - 1)\Delta t\,\max_P
+\sum_{faces}\Gamma_f/h_f^2 \le 1` and the midpoint rule where :math:`\tfrac{\Delta t}2\max_P
+\sum_{faces}\Gamma_f/h_f^2 \le 1` (for ρ_B at the paper's D_B = 5e-4, dx = 0.02 up to
+Δt = 0.4; NBNL: D_B max c in place of D_B, so Δt = 0.025 at C0 = 16). Where they would go
+negative the step is MPRK22's, counted: a negative value is never clipped silently (a clip
+beyond the solve's residual still ends the run, `pdebact.guard.FixUpLog`). With noise, the
+noise's half steps are placed symmetrically around the deterministic step.
+
 With ``solver.backend = "petsc"`` the grid is split over the MPI ranks (FiPy's PETSc suite):
 each rank holds and steps its slab of rows plus two ghost rows, the totals of steps 2–3 are sums
 over the owned cells of all ranks, and the keyed noise gives a ghost the same draw as its owner,
@@ -73,6 +129,8 @@ def initial_fields(
 
 
 _EMPTY = np.empty(0)  # "no weights" for `kernels.clip_sum`
+_SDIRK_GAMMA = 1.0 - 1.0 / np.sqrt(2.0)  # the L-stable two-stage SDIRK2 (`ContinuumModel._sdirk2`)
+_SDIRK_R = (1.0 - _SDIRK_GAMMA) / _SDIRK_GAMMA  # = 1 + √2
 
 
 class WholeGrid:
@@ -95,6 +153,19 @@ class WholeGrid:
     def weighted_total(self, f: np.ndarray, w: np.ndarray, wscale: float) -> float:
         """Σ f (1 + wscale w) over the grid, f unchanged (`kernels.weighted_total`)."""
         return kernels.weighted_total(f, w, wscale)
+
+    def any_negative(self, local: float) -> bool:
+        """Whether a sum of negative parts (this process's, ≤ 0) is < 0 on any process."""
+        return local < 0.0
+
+    def maximum(self, f: np.ndarray) -> float:
+        """max f over the grid."""
+        return float(f.max())
+
+    def raw_and_clip_sum(self, f: np.ndarray) -> tuple[float, float]:
+        """(Σ f, Σ f after clipping f to ≥ 0 in place) over the grid (`kernels.clip_sums`)."""
+        raw, total = kernels.clip_sums(f)
+        return float(raw), float(total)
 
     def scale_gain(self, f, k, w, wscale, gain_out, divisor) -> float:
         """`kernels.scale_gain` over the grid."""
@@ -130,6 +201,20 @@ class RankBlock(WholeGrid):
         o = self.owned
         s = kernels.weighted_total(f[o], w[o] if w.size else w, wscale)
         return float(self.comm.allreduce(s))
+
+    def any_negative(self, local: float) -> bool:
+        return float(self.comm.allreduce(min(local, 0.0))) < 0.0
+
+    def maximum(self, f: np.ndarray) -> float:
+        o = self.owned
+        return max(self.comm.allgather(float(f[o].max()) if f[o].size else -np.inf))
+
+    def raw_and_clip_sum(self, f: np.ndarray) -> tuple[float, float]:
+        o = self.owned
+        raw, total = kernels.clip_sums(f[o])
+        for g in self._ghosts:
+            np.maximum(f[g], 0.0, out=f[g])
+        return float(self.comm.allreduce(raw)), float(self.comm.allreduce(total))
 
     def scale_gain(self, f, k, w, wscale, gain_out, divisor) -> float:
         o = self.owned
@@ -208,6 +293,22 @@ class ContinuumModel:
         for term in spec.terms["c"]:
             if isinstance(term, Consumption):
                 self.gamma = term.rate
+        #: 1: the Lie step (module docstring, steps 1-3); 2: the Strang step (`step`)
+        self.time_order = int(scene.solver.get("time_order", 1))
+        self._stage: dict[str, tuple[np.ndarray, ...]] = {}  # stage work arrays
+        # time_order = 2: each field's solve has a sink, 0 but in MPRK22's second stage
+        self._sink: dict[str, float | np.ndarray] = {"c": 0.0, "rho_b": 0.0}
+        self._sink_array: dict[str, np.ndarray] = {}
+        #: time_order = 2: steps whose diffusion of c / ρ_B was MPRK22 (`_mprk22`)
+        self.positivity_fallbacks = 0
+        self.bacteria_fallbacks = 0
+        self._diffusivity = {
+            f: next((t.coeff for t in spec.terms[f] if isinstance(t, Diffusion)), 0.0)
+            for f in ("c", "rho_b")
+        }
+        self._nonlinear = any(
+            isinstance(t, Diffusion) and t.weight is not None for t in spec.terms["rho_b"]
+        )
         self.equations: dict[str, Any] = {}
         self.fixup = FixUpLog()  # what the mass fix-up after each solve did (`_fix_up`)
         if self.backend == "spectral":
@@ -228,24 +329,28 @@ class ContinuumModel:
         from .spectral import SpectralEquation
 
         tol, maxit = self.scene.solver.tolerance, self.scene.solver.max_iterations
+        split = self.time_order == 2  # diffusion only: the reaction is its own exact sub-step
         c_diff = [t for t in spec.terms["c"] if isinstance(t, Diffusion)]
-        if spec.terms["c"]:
+        if spec.terms["c"] and not (split and not c_diff):
             self.equations["c"] = SpectralEquation(
                 self.grid,
                 diffusion=c_diff[0].coeff if c_diff else None,
-                sink=self._nutrient_sink if self.gamma > 0 else None,
+                sink=(lambda: self._sink["c"]) if split else (
+                    self._nutrient_sink if self.gamma > 0 else None),
                 tolerance=tol, max_iterations=maxit, name="c",
             )  # fmt: skip
         b_diff = [t for t in spec.terms["rho_b"] if isinstance(t, Diffusion)]
-        if spec.terms["rho_b"]:
+        if spec.terms["rho_b"] and not (split and not b_diff):
             weight = None
             if b_diff and b_diff[0].weight is not None:
                 weight = self._bacteria_weight
+            has_source = spec.has("rho_b", Transfer) and not split
             self.equations["rho_b"] = SpectralEquation(
                 self.grid,
                 diffusion=b_diff[0].coeff if b_diff else None,
                 weight=weight,
-                source=(lambda: self._transfer) if spec.has("rho_b", Transfer) else None,
+                sink=(lambda: self._sink["rho_b"]) if split else None,
+                source=(lambda: self._transfer) if has_source else None,
                 tolerance=tol, max_iterations=maxit, name="rho_B",
             )  # fmt: skip
 
@@ -267,24 +372,30 @@ class ContinuumModel:
         rb_var = fvm.cell_field(g, "rho_B", self._rb)
         c_var = fvm.cell_field(g, "c", self._cc)
         tr_var = fvm.cell_field(g, "transfer", 0.0)
+        # time_order = 2: the Patankar diagonal of MPRK22's second stage (`_mprk22`)
+        k_vars = {f: fvm.cell_field(g, f"k_{f}", 0.0) for f in ("c", "rho_b")}
 
         def sync() -> None:
             fvm.set_values(rb_var, self._rb)
             fvm.set_values(c_var, self._cc)
             fvm.set_values(tr_var, self._transfer)
+            if split:
+                for f, var in k_vars.items():
+                    fvm.set_values(var, self._sink[f])
 
+        split = self.time_order == 2  # diffusion only: the reaction is its own exact sub-step
         c_diff = [t for t in spec.terms["c"] if isinstance(t, Diffusion)]
-        if spec.terms["c"]:
+        if spec.terms["c"] and not (split and not c_diff):
             eq = fvm.ImplicitEquation(
                 c_var,
                 diffusion=c_diff[0].coeff if c_diff else None,
-                sink=self.gamma * rb_var if self.gamma > 0 else None,
+                sink=k_vars["c"] if split else (self.gamma * rb_var if self.gamma > 0 else None),
                 solver=solver,
             )
             self.equations["c"] = fvm.FipyEquation(eq, sync)
         b_diff = [t for t in spec.terms["rho_b"] if isinstance(t, Diffusion)]
-        has_transfer = spec.has("rho_b", Transfer)
-        if spec.terms["rho_b"]:
+        has_transfer = spec.has("rho_b", Transfer) and not split
+        if spec.terms["rho_b"] and not (split and not b_diff):
             coeff = None
             if b_diff:
                 term = b_diff[0]
@@ -292,6 +403,7 @@ class ContinuumModel:
             eq = fvm.ImplicitEquation(
                 rb_var,
                 diffusion=coeff,
+                sink=k_vars["rho_b"] if split else None,
                 source=tr_var if has_transfer else None,
                 solver=solver,
             )
@@ -392,24 +504,47 @@ class ContinuumModel:
         initial), unconverged solves (`pdebact.guard.SolveStats`), and what the mass fix-up did
         (``fixup``: `pdebact.guard.FixUpLog`)."""
         fix = self.fixup.as_dict()
-        return {
+        stats = {
             k: {**e.stats.as_dict(), "fixup": fix.get(k, {})} for k, e in self.equations.items()
         }
+        if self.time_order == 2 and "c" in stats:
+            stats["c"]["positivity_fallbacks"] = self.positivity_fallbacks
+        if self.time_order == 2 and "rho_b" in stats:
+            stats["rho_b"]["positivity_fallbacks"] = self.bacteria_fallbacks
+        return stats
 
     # ------------------------------------------------------------------ stepping
 
     def step(self, dt: float) -> None:
         """Advance the fields by one step of length ``dt`` (order in the module docstring)."""
-        rb, cc, block = self._rb, self._cc, self.block
+        if self.time_order == 2:
+            self._noise(0.5 * dt, 2 * self.steps)
+            self._strang(dt)
+            self._noise(0.5 * dt, 2 * self.steps + 1)
+        else:
+            self._noise(dt, self.steps)
+            self._lie(dt)
+        self.t += dt
+        self.steps += 1
+        if self.window is not None:
+            self.window.update(self._rb, self._cc, self.t)
+
+    def _noise(self, dt: float, key: int) -> None:
+        """The Dornic noise step over ``dt`` (nothing in a mean-field model); ``key`` keys the
+        draws of the keyed generator (the step number, or twice it plus the half step)."""
+        rb, cc = self._rb, self._cc
         if self._rng is not None:
             demographic_step(rb, cc, self.noise_sigma, dt, self._rng, out=(rb, cc))
         elif self._noise_key is not None:
-            gids = block.gids if self.window is None else self.window.gids
+            gids = self.block.gids if self.window is None else self.window.gids
             keyed_demographic_step(
-                rb, cc, self.noise_sigma, dt, seed=self._noise_key, step=self.steps,
+                rb, cc, self.noise_sigma, dt, seed=self._noise_key, step=key,
                 gids=gids, out=(rb, cc),
             )  # fmt: skip
 
+    def _lie(self, dt: float) -> None:
+        """The deterministic part of the first-order step (module docstring, steps 2-3)."""
+        rb, cc, block = self._rb, self._cc, self.block
         gain_total = None  # Σ Δt·T, what the nutrient lost to the bacteria
         if "c" in self.equations:
             c_old_total = block.total(cc)
@@ -439,10 +574,161 @@ class ContinuumModel:
                 self._fix_up("rho_b", raw, target / total, target)
                 kernels.scale(rb_new, target / total)
             self._rb = rb_new
-        self.t += dt
-        self.steps += 1
-        if self.window is not None:
-            self.window.update(self._rb, self._cc, self.t)
+
+    def _strang(self, dt: float) -> None:
+        r"""The deterministic part of the second-order step: reaction over dt/2 (exact), diffusion
+        over dt (SDIRK2, or MPRK22 for a nutrient SDIRK2 could make negative; c first, so that
+        NBNL's ρ_B stages can take c at their times as their weight), reaction over dt/2 (module
+        docstring, "Second order")."""
+        if self.gamma > 0:
+            kernels.logistic_transfer(self._rb, self._cc, 0.5 * dt * self.gamma)
+        c_old = c_new = self._cc
+        if "c" in self.equations:
+            if self.noise_sigma is not None:  # noise leaves grid-scale spikes in c: see _mprk22
+                self.positivity_fallbacks += 1
+                c_new = self._mprk22("c", self._cc, dt)
+            else:
+                c_new = self._sdirk2("c", self._cc, dt, fallback=True)
+        if "rho_b" in self.equations:
+            weight = None
+            if self._nonlinear:  # c at t + dt/2, to O(dt²)
+                (weight,) = self._stage_buffers("c_mid", c_new, 1)
+                kernels.extrapolate(c_old, c_new, 0.5, weight)
+            self._midpoint("rho_b", self._rb, dt, weight)
+        self._cc = c_new
+        if self.gamma > 0:
+            kernels.logistic_transfer(self._rb, self._cc, 0.5 * dt * self.gamma)
+
+    def _sdirk2(self, name: str, f: np.ndarray, dt: float, fallback=False) -> np.ndarray:
+        r"""Diffuse ``f`` over ``dt`` by the two-stage L-stable SDIRK2 (γ = 1 − 1/√2):
+        :math:`(1 - \gamma\Delta t L)U_1 = f`, :math:`(1 - \gamma\Delta t L)U_2 = f + r(U_1 - f)`,
+        :math:`r = (1 - \gamma)/\gamma = 1 + \sqrt2`; returns U_2 and makes it the field.
+
+        After each stage the total is restored to Σf (the clip and rescale of the first-order
+        step, recorded in `fixup`). The second stage's right-hand side may be negative (then
+        U_2 may be): with ``fallback`` the step is then taken by `_mprk22` instead and counted
+        (``positivity_fallbacks``).
+        """
+        h = _SDIRK_GAMMA * dt
+        u1, rhs = self._stage_buffers(name, f)
+        target = self.block.total(f)
+        u1 = self._stage_solve(name, f, h, u1)
+        self._restore(name, u1, target)
+        negative = kernels.extrapolate(f, u1, _SDIRK_R, rhs)  # rhs = f + r (u1 - f)
+        if fallback and self.block.any_negative(negative):
+            self.positivity_fallbacks += 1
+            return self._mprk22(name, f, dt)
+        spare = self._spare.get(name)
+        if spare is None or spare.shape != f.shape:
+            spare = np.empty_like(f)
+        u2 = self._stage_solve(name, rhs, h, spare)
+        self._restore(name, u2, target)
+        self._spare[name] = f  # the old field's array is the next step's output
+        if name == "c":
+            self._cc = u2
+        else:
+            self._rb = u2
+        return u2
+
+    def _midpoint(self, name: str, f: np.ndarray, dt: float, weight=None) -> np.ndarray:
+        r"""Diffuse ``f`` over ``dt`` by the implicit midpoint rule, one backward-Euler solve of
+        half the step and an extrapolation: :math:`(1 - \tfrac{\Delta t}2 L)U = f`,
+        :math:`f \leftarrow 2U - f` (for a linear L the trapezoidal rule, Crank–Nicolson;
+        ``weight``: NBNL's c at t + dt/2, set as the weight of the diffusion). Second order,
+        A-stable; ≥ 0 where :math:`\tfrac{\Delta t}2 \max_P\sum_{faces}\Gamma_f/h_f^2 \le 1`
+        (then U ≥ f/2). Where 2U − f has a negative entry the step is taken by `_mprk22`
+        instead (same weight), counted as ``bacteria_fallbacks``. Returns the new field (also
+        set)."""
+        (u,) = self._stage_buffers(name, f, 1)
+        target = self.block.total(f)
+        if weight is not None:
+            self._cc = weight
+        u = self._stage_solve(name, f, 0.5 * dt, u)
+        self._restore(name, u, target)
+        spare = self._spare.get(name)
+        if spare is None or spare.shape != f.shape:
+            spare = np.empty_like(f)
+        negative = kernels.extrapolate(f, u, 2.0, spare)  # 2U - f
+        if self.block.any_negative(negative):
+            self.bacteria_fallbacks += 1
+            return self._mprk22(name, f, dt, weight)
+        self._restore(name, spare, target)
+        self._spare[name] = f  # the old field's array is the next step's output
+        if name == "c":
+            self._cc = spare
+        else:
+            self._rb = spare
+        return spare
+
+    def _mprk22(self, name: str, f: np.ndarray, dt: float, weight=None) -> np.ndarray:
+        r"""Diffuse f over ``dt`` by MPRK22 (modified Patankar–Runge–Kutta, α = 1): non-negative
+        and conservative for any dt, second order. Returns the new field (also set).
+
+        Stage 1, backward Euler over dt: :math:`(1 - \Delta t L)f^{(1)} = f`. Stage 2, Heun's
+        step with every flux weighted by the Patankar factor :math:`f^{n+1}_j / f^{(1)}_j` of
+        the cell it leaves: :math:`f^{n+1} = f + \tfrac{\Delta t}2 L(w \odot f^{n+1})`,
+        :math:`w = 1 + f/f^{(1)}`, i.e. :math:`(w^{-1} - \tfrac{\Delta t}2 L)\,y = f`,
+        :math:`f^{n+1} = y/w`: a symmetric M-matrix, so f ≥ 0, and Σf is kept (L conserves).
+        Since :math:`f_P \le (1 + \Delta t\sigma_P)f^{(1)}_P` (σ_P = Σ_faces Γ_f/h_f²),
+        :math:`w \le w_{max} = 2 + \Delta t \max\sigma`; the system is solved in the form of
+        every other solve, :math:`(1 + \tau k)y - \tau L y = w_{max} f` with
+        :math:`\tau = w_{max}\Delta t/2`, :math:`k = (w_{max}/w - 1)/\tau \ge 0`. ``weight``
+        (NBNL's ρ_B): c at t + dt/2, the diffusion's weight in both stages (the coefficient
+        frozen at the midpoint keeps the second order), Γ ≤ D_B max c.
+        """
+        block = self.block
+        D = self._diffusivity[name]
+        if weight is not None:
+            self._cc = weight
+            D *= max(block.maximum(weight), 0.0)
+        w_max = 2.0 + dt * 2.0 * D * (1.0 / self.grid.dx**2 + 1.0 / self.grid.dy**2)
+        tau = 0.5 * w_max * dt
+        f1, b = self._stage_buffers(name, f)
+        target = block.total(f)
+        self._sink[name] = 0.0
+        f1 = self._stage_solve(name, f, dt, f1)
+        self._restore(name, f1, target)
+        k = self._sink_array.get(name)
+        if k is None or k.shape != f.shape:
+            k = self._sink_array[name] = np.empty_like(f)
+        kernels.patankar_system(f, f1, w_max, tau, k, b)  # k, and b = w_max f
+        self._sink[name] = k
+        spare = self._spare.get(name)
+        if spare is None or spare.shape != f.shape:
+            spare = np.empty_like(f)
+        y = self._stage_solve(name, b, tau, spare)
+        kernels.patankar_unscale(y, k, w_max, tau)  # f = y / w = y (1 + τ k)/w_max
+        self._restore(name, y, target)
+        self._sink[name] = 0.0
+        self._spare[name] = f
+        if name == "c":
+            self._cc = y
+        else:
+            self._rb = y
+        return y
+
+    def _stage_buffers(self, name: str, f: np.ndarray, count: int = 2) -> tuple[np.ndarray, ...]:
+        """``count`` work arrays shaped like f, kept between steps (per ``name``)."""
+        bufs = self._stage.get(name)
+        if bufs is None or len(bufs) < count or bufs[0].shape != f.shape:
+            bufs = self._stage[name] = tuple(np.empty_like(f) for _ in range(count))
+        return bufs[:count]
+
+    def _stage_solve(self, name: str, b: np.ndarray, dt: float, out: np.ndarray) -> np.ndarray:
+        """One backward-Euler solve of ``name``'s equation from ``b`` (into ``out`` on the
+        spectral layer; FiPy returns a new array)."""
+        eq = self.equations[name]
+        if self.backend != "spectral":
+            return eq.solve(b, dt)
+        return eq.solve(b, dt, out=out)
+
+    def _restore(self, name: str, f: np.ndarray, target: float) -> None:
+        """Clip f's negatives, rescale its total to ``target`` and record it (`_fix_up`: a clip
+        or rescale beyond what the last solve's residual allows ends the run)."""
+        raw, total = self.block.raw_and_clip_sum(f)
+        if total > 0.0 and target > 0.0:
+            self._fix_up(name, raw, target / total, target)
+            kernels.scale(f, target / total)
 
     def _fix_up(self, name: str, raw: float, k: float, target: float) -> None:
         """Record the fix-up of one solve's result (its raw total, the rescale k after the clip,

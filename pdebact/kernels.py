@@ -46,9 +46,14 @@ key_caches_by_sources(os.path.dirname(os.path.abspath(__file__)))
 __all__ = [
     "add_scaled",
     "apply_operator",
+    "extrapolate",
+    "logistic_transfer",
+    "patankar_system",
+    "patankar_unscale",
     "clip_sum",
     "demographic",
     "dot",
+    "clip_sums",
     "matvec_dot",
     "poisson_ptrs",
     "residual",
@@ -350,6 +355,87 @@ def add_scaled(a, alpha, b, out):
     """out = a + alpha·b (the right-hand side f_old + dt s)."""
     for i in range(a.size):
         out[i] = a[i] + alpha * b[i]
+
+
+@njit(cache=True)
+def extrapolate(a, b, r, out):
+    """out = a + r·(b − a) (the second stage's right-hand side of SDIRK2); returns Σ min(out, 0)
+    (a plain sequential sum: it only tells whether an entry is negative)."""
+    neg = 0.0
+    for i in range(a.size):
+        v = a[i] + r * (b[i] - a[i])
+        out[i] = v
+        if v < 0.0:
+            neg += v
+    return neg
+
+
+@njit(cache=True)
+def clip_sums(f):
+    """(Σ f, Σ max(f, 0)) of f (1-D), clipping f to ≥ 0 in place, in one pass; blocked and
+    compensated as `clip_sum` (the reference: ``f.sum()``, then `clip_sum` with no weights)."""
+    n = f.size
+    s, comp, s2, comp2 = 0.0, 0.0, 0.0, 0.0
+    i = 0
+    while i < n:
+        stop = min(i + _BLOCK, n)
+        part = 0.0
+        part2 = 0.0
+        for k in range(i, stop):
+            v = f[k]
+            part += v
+            if v < 0.0:
+                v = 0.0
+                f[k] = 0.0
+            part2 += v
+        s, comp = _add(s, comp, part)
+        s2, comp2 = _add(s2, comp2, part2)
+        i = stop
+    return s + comp, s2 + comp2
+
+
+@njit(cache=True)
+def patankar_system(f, c1, w_max, tau, k, b):
+    """The second MPRK22 stage's system (`pdebact.continuum.ContinuumModel._mprk22`): per cell
+    w = 1 + f/c1 (2 where c1 = 0, where f = 0 too), capped at w_max (a bound in exact
+    arithmetic); k = (w_max/w − 1)/τ ≥ 0 and b = w_max f."""
+    for i in range(f.size):
+        w = 1.0 + f[i] / c1[i] if c1[i] > 0.0 else 2.0
+        if w > w_max:
+            w = w_max
+        k[i] = (w_max / w - 1.0) / tau
+        b[i] = w_max * f[i]
+
+
+@njit(cache=True)
+def patankar_unscale(y, k, w_max, tau):
+    """y ← y/w = y (1 + τ k)/w_max in place (the MPRK22 result from its scaled unknown)."""
+    for i in range(y.size):
+        y[i] = y[i] * (1.0 + tau * k[i]) / w_max
+
+
+@njit(cache=True)
+def logistic_transfer(rb, cc, rate_tau):
+    r"""The exact flow of :math:`\rho_B' = \gamma\rho_B c`, :math:`c' = -\gamma\rho_B c` over a time
+    τ in every cell (in place; ``rate_tau`` = γτ).
+
+    With :math:`s = \rho_B + c` (constant) and :math:`q = e^{-\gamma s\tau}`:
+    :math:`\rho_B(\tau) = s\rho_B/(cq + \rho_B)`, :math:`c(\tau) = s\,cq/(cq + \rho_B)`, both
+    ≥ 0 and with componentwise relative accuracy (no differences are taken, no overflow for any
+    τ); their sum is s to a few ε. A cell with ρ_B ≤ 0 or c ≤ 0 is a fixed point (unchanged).
+    The reference is the closed form :math:`\rho_B(\tau) = s\rho_B e^{\gamma s\tau}/(c +
+    \rho_B e^{\gamma s\tau})` evaluated in numpy (`tests/test_kernels.py`).
+    """
+    for i in range(rb.size):
+        r = rb[i]
+        c = cc[i]
+        if r <= 0.0 or c <= 0.0:
+            continue
+        s = r + c
+        cq = c * math.exp(-rate_tau * s)
+        k = s / (cq + r)
+        rb[i] = k * r
+        cc[i] = k * cq
 
 
 @njit(cache=True)

@@ -61,6 +61,12 @@ SOLVER_SCHEMA = {
         "float", default=1e-10, bound="fraction", doc="CG: residual / initial residual"
     ),
     "max_iterations": Param("int", default=5000, bound="positive", doc="iterations per solve"),
+    "time_order": Param(
+        "int",
+        default=1,
+        choices=(1, 2),
+        doc="continuum step: 1 (Lie splitting, ≥ 0 for any dt) or 2 (Strang, second order)",
+    ),
 }
 
 CONTINUUM_DOMAIN = {
@@ -430,6 +436,8 @@ def scene_from_dict(
                 "solver.backend",
                 '"petsc" splits continuum scenes over MPI ranks; agent scenes run in one process',
             )
+        if solver["time_order"] != 1:
+            raise SceneError("solver.time_order", "applies to continuum scenes only (keep 1)")
         _check_agents(domain, initial, effects, float(dt), raw.get("initial", {}))
 
     return Scene(
@@ -472,7 +480,9 @@ def memory_needed(domain: Mapping, solver: Mapping, effects: Mapping, dt: float)
     backend, linear method and model (`pdebact.backends.bytes_per_cell`)."""
     from .backends import bytes_per_cell
 
-    per_cell = bytes_per_cell(*continuum_solver(domain, solver, effects, dt))
+    per_cell = bytes_per_cell(
+        *continuum_solver(domain, solver, effects, dt), time_order=solver.get("time_order", 1)
+    )
     return domain["nx"] * domain["ny"] * per_cell
 
 
