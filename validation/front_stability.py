@@ -155,7 +155,8 @@ def plot(data: Path, rows: list[dict], path: Path) -> None:
             rs = list(csv.DictReader(fh))
         t = np.array([float(r["t"]) for r in rs])
         amp = np.array([float(r["amplitude"]) for r in rs])
-        a.semilogy(t, np.abs(amp / amp[0]), label=f"λ = {p.stem.split('=')[1]}")
+        ok = np.abs(amp) > FLOOR  # a decayed mode is drawn until it reaches round-off
+        a.semilogy(t[ok], np.abs(amp[ok] / amp[0]), label=f"λ = {p.stem.split('=')[1]}")
     a.set(xlabel="t", ylabel="|A(t)/A(0)|", title="NB front (no noise), C0 = 1: a transverse wave")
     a.legend(fontsize=8)
     lam = np.array([r["wavelength"] for r in rows])
@@ -164,6 +165,8 @@ def plot(data: Path, rows: list[dict], path: Path) -> None:
     b.plot(lam, [r["minus_DB_k2"] for r in rows], "k--", label=r"$-D_B k^2$")
     b.axhline(0.0, color="0.5", lw=0.8)
     b.set(xscale="log", xlabel="wavelength λ", ylabel="growth rate ω (second half)")
+    b.set_xticks(lam, [f"{v:g}" for v in lam], minor=False)
+    b.minorticks_off()
     b.legend(fontsize=8)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
