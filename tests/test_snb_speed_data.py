@@ -91,3 +91,15 @@ def test_scaling_fit_recovers_a_power_law(tmp_path):
                     fh.write(f"{t},{0.1 * C0**0.7 * t + e},0.0\n")
     fits = [f for f in snb_speed.scaling_fits(tmp_path) if f["C0_max"] == 4.0]
     assert fits and all(f["exponent"] == pytest.approx(0.7, abs=1e-9) for f in fits)
+
+
+def test_scaling_fit_of_three_points_has_no_standard_error(tmp_path):
+    for C0 in (3.0, 6.0, 8.0):
+        with open(tmp_path / f"snbnl_C0={C0:g}_e00.csv", "w") as fh:
+            fh.write("t,front_position,roughness\n")
+            for t in range(10):
+                fh.write(f"{t},{0.2 * C0 * t},0.0\n")
+    fits = snb_speed.scaling_fits(tmp_path)
+    assert len(fits) == 2  # C0 >= 3 and all C0: the same three points here
+    for fit in fits:
+        assert fit["exponent"] == pytest.approx(1.0, abs=1e-9) and math.isnan(fit["exponent_se"])

@@ -495,8 +495,11 @@ def scaling_fits(data: Path = DATA) -> list[dict]:
         if len(c0s) < 2:
             continue
         x, y = np.log([c for c, _ in pts]), np.log([v for _, v in pts])
-        (slope, icpt), cov = np.polyfit(x, y, 1, cov=len(pts) > 3)
-        se = float(np.sqrt(cov[0, 0])) if len(pts) > 3 else math.nan
+        if len(pts) > 3:  # a covariance needs more points than coefficients + 1
+            (slope, _), cov = np.polyfit(x, y, 1, cov=True)
+            se = float(np.sqrt(cov[0, 0]))
+        else:
+            slope, se = float(np.polyfit(x, y, 1)[0]), math.nan
         out.append({
             "series": series, "C0_min": min(c0s), "C0_max": max(c0s), "points": len(pts),
             "exponent": float(slope), "exponent_se": se, "paper": paper,
