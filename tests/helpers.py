@@ -82,3 +82,33 @@ def student_k(n):
     from scipy.stats import t
 
     return float(t.ppf(0.995, n - 1))
+
+
+def run_notebook_cells(name: str, res, out) -> dict:
+    """Execute the code cells of ``validation/notebooks/NAME.ipynb`` (as `validation.make_notebooks`
+    writes them) in this process, with ``module.run`` returning ``res`` (the result the calling
+    test has computed) instead of computing it again: the cells that pick columns from it and
+    show its picture run as in a kernel. Returns the cells' namespace."""
+    import os
+    from pathlib import Path
+    from types import SimpleNamespace
+
+    import nbformat
+
+    path = Path(__file__).resolve().parents[1] / "validation" / "notebooks" / f"{name}.ipynb"
+    cells = [c.source for c in nbformat.read(path, as_version=4).cells if c.cell_type == "code"]
+    ns: dict = {}
+    old = os.environ.get("PDEBACT_VALIDATION_OUT")
+    os.environ["PDEBACT_VALIDATION_OUT"] = str(out)
+    try:
+        exec(compile(cells[0], f"{name}.ipynb[0]", "exec"), ns)
+        assert ns["module"].__name__ == f"validation.{name}"
+        ns["module"] = SimpleNamespace(run=lambda **kw: res)
+        for i, src in enumerate(cells[1:], 1):
+            exec(compile(src, f"{name}.ipynb[{i}]", "exec"), ns)
+    finally:
+        if old is None:
+            os.environ.pop("PDEBACT_VALIDATION_OUT")
+        else:
+            os.environ["PDEBACT_VALIDATION_OUT"] = old
+    return ns

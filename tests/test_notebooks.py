@@ -24,11 +24,11 @@ def test_notebooks_are_generated_from_make_notebooks(tmp_path, monkeypatch):
         assert [c.source for c in fresh.cells] == [c.source for c in stored.cells], nb.name
 
 
-# front_speed and roughness run the same computation as tests/test_validation_*.py; executing
-# them again would double that CI time, so only their generation is checked above.
-CHEAP = [
-    p for p in NOTEBOOKS if p.stem in ("bramson", "work_precision", "morphology", "brunet_derrida")
-]
+# The notebooks of front_speed, roughness, morphology, brunet_derrida and work_precision run the
+# computation tests/test_validation_NAME.py runs; executing them in a kernel would do it twice, so
+# those tests run the notebooks' cells on the result they computed (`tests.helpers.
+# run_notebook_cells`), and only bramson's, which is cheap, runs here in a kernel end to end.
+CHEAP = [p for p in NOTEBOOKS if p.stem == "bramson"]
 
 
 @pytest.mark.parametrize("path", CHEAP, ids=[p.stem for p in CHEAP])

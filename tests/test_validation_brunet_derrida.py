@@ -5,14 +5,16 @@ from itertools import pairwise
 
 import pytest
 
-from tests.helpers import gap_in_se, student_k
+from tests.helpers import gap_in_se, run_notebook_cells, student_k
 from validation import brunet_derrida
 
 pytestmark = pytest.mark.slow
 
 
 def test_brunet_derrida_quick(tmp_path):
-    rows = sorted(brunet_derrida.run(quick=True, out=tmp_path), key=lambda r: r["N"])
+    res = brunet_derrida.run(quick=True, out=tmp_path)
+    run_notebook_cells("brunet_derrida", res, tmp_path)  # its notebook, on this result
+    rows = sorted(res, key=lambda r: r["N"])
     assert (tmp_path / "brunet_derrida.png").is_file()
     k = student_k(rows[0]["n"])
     for r in rows:

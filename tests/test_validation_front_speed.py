@@ -3,7 +3,7 @@ V against C0 for the four models."""
 
 import pytest
 
-from tests.helpers import student_k
+from tests.helpers import run_notebook_cells, student_k
 from validation import front_speed
 
 pytestmark = pytest.mark.slow
@@ -11,6 +11,7 @@ pytestmark = pytest.mark.slow
 
 def test_front_speed_quick(tmp_path):
     rows = front_speed.run(quick=True, out=tmp_path)
+    run_notebook_cells("front_speed", rows, tmp_path)  # its notebook, on this result
     assert (tmp_path / "front_speed.png").is_file()
     for r in rows:
         if r["model"] in ("NB", "NBNL"):

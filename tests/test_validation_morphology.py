@@ -5,7 +5,7 @@ from itertools import pairwise
 
 import pytest
 
-from tests.helpers import gap_in_se, student_k
+from tests.helpers import gap_in_se, run_notebook_cells, student_k
 from validation import morphology
 
 pytestmark = pytest.mark.slow
@@ -13,6 +13,7 @@ pytestmark = pytest.mark.slow
 
 def test_morphology_quick(tmp_path):
     rows = morphology.run(quick=True, out=tmp_path)
+    run_notebook_cells("morphology", rows, tmp_path)  # its notebook, on this result
     assert (tmp_path / "morphology.png").is_file() and (tmp_path / "morphology.csv").is_file()
     # every panel is compared at comparable colony size
     assert all(r["reached"] == r["n_seeds"] for r in rows)

@@ -5,13 +5,16 @@ import math
 
 import pytest
 
+from tests.helpers import run_notebook_cells
 from validation import roughness
 
 pytestmark = pytest.mark.slow
 
 
 def test_roughness_quick(tmp_path):
-    rows = {(r["model"], r["C0"]): r for r in roughness.run(quick=True, out=tmp_path)}
+    res = roughness.run(quick=True, out=tmp_path)
+    run_notebook_cells("roughness", res, tmp_path)  # its notebook, on this result
+    rows = {(r["model"], r["C0"]): r for r in res}
     assert (tmp_path / "roughness.png").is_file()
     lo, hi = rows[("sNBNL", 0.5)], rows[("sNBNL", 4.0)]
     # the sNBNL transition: fronts roughen fast at small C0 and saturate at large C0

@@ -6,7 +6,7 @@ from itertools import pairwise
 
 import pytest
 
-from tests.helpers import student_k
+from tests.helpers import run_notebook_cells, student_k
 from validation import work_precision
 
 pytestmark = pytest.mark.slow
@@ -14,6 +14,7 @@ pytestmark = pytest.mark.slow
 
 def test_work_precision_quick(tmp_path):
     res = work_precision.run(quick=True, out=tmp_path)
+    run_notebook_cells("work_precision", res, tmp_path)  # its notebook, on this result
     for name in ("", "_nb", "_snb", "_agents", "_colony"):
         suffix = ".png" if not name else ".csv"
         assert (tmp_path / f"work_precision{name}{suffix}").is_file()
