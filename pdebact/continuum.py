@@ -618,17 +618,25 @@ class ContinuumModel:
         if fallback and self.block.any_negative(negative):
             self.positivity_fallbacks += 1
             return self._mprk22(name, f, dt)
-        spare = self._spare.get(name)
-        if spare is None or spare.shape != f.shape:
-            spare = np.empty_like(f)
+        spare = self._spare_for(name, f)
         u2 = self._stage_solve(name, rhs, h, spare)
         self._restore(name, u2, target)
         self._spare[name] = f  # the old field's array is the next step's output
-        if name == "c":
-            self._cc = u2
-        else:
-            self._rb = u2
+        self._set_field(name, u2)
         return u2
+
+    def _spare_for(self, name: str, f: np.ndarray) -> np.ndarray:
+        """The array the step of field ``name`` writes its result into: the one the previous
+        step left free, or a new one the shape of ``f``."""
+        spare = self._spare.get(name)
+        return spare if spare is not None and spare.shape == f.shape else np.empty_like(f)
+
+    def _set_field(self, name: str, value: np.ndarray) -> None:
+        """Make ``value`` the model's field ``name`` (``"c"`` or ``"rho_B"``)."""
+        if name == "c":
+            self._cc = value
+        else:
+            self._rb = value
 
     def _midpoint(self, name: str, f: np.ndarray, dt: float, weight=None) -> np.ndarray:
         r"""Diffuse ``f`` over ``dt`` by the implicit midpoint rule, one backward-Euler solve of
@@ -645,19 +653,14 @@ class ContinuumModel:
             self._cc = weight
         u = self._stage_solve(name, f, 0.5 * dt, u)
         self._restore(name, u, target)
-        spare = self._spare.get(name)
-        if spare is None or spare.shape != f.shape:
-            spare = np.empty_like(f)
+        spare = self._spare_for(name, f)
         negative = kernels.extrapolate(f, u, 2.0, spare)  # 2U - f
         if self.block.any_negative(negative):
             self.bacteria_fallbacks += 1
             return self._mprk22(name, f, dt, weight)
         self._restore(name, spare, target)
         self._spare[name] = f  # the old field's array is the next step's output
-        if name == "c":
-            self._cc = spare
-        else:
-            self._rb = spare
+        self._set_field(name, spare)
         return spare
 
     def _mprk22(self, name: str, f: np.ndarray, dt: float, weight=None) -> np.ndarray:
@@ -693,18 +696,13 @@ class ContinuumModel:
             k = self._sink_array[name] = np.empty_like(f)
         kernels.patankar_system(f, f1, w_max, tau, k, b)  # k, and b = w_max f
         self._sink[name] = k
-        spare = self._spare.get(name)
-        if spare is None or spare.shape != f.shape:
-            spare = np.empty_like(f)
+        spare = self._spare_for(name, f)
         y = self._stage_solve(name, b, tau, spare)
         kernels.patankar_unscale(y, k, w_max, tau)  # f = y / w = y (1 + τ k)/w_max
         self._restore(name, y, target)
         self._sink[name] = 0.0
         self._spare[name] = f
-        if name == "c":
-            self._cc = y
-        else:
-            self._rb = y
+        self._set_field(name, y)
         return y
 
     def _stage_buffers(self, name: str, f: np.ndarray, count: int = 2) -> tuple[np.ndarray, ...]:
