@@ -68,6 +68,19 @@ def _fault_after(monkeypatch, t_fault: float, fault) -> None:
     monkeypatch.setattr(continuum.ContinuumModel, "step", step)
 
 
+def _poisoned_run(tmp_path: Path, monkeypatch, capsys, scene: Path, t_fault: float):
+    """Run ``scene`` from the CLI with one ρ_B cell set to NaN after every step past
+    ``t_fault``; returns the exit status, stderr and the run folder."""
+
+    def poison(model):
+        model._rb[37] = math.nan
+
+    _fault_after(monkeypatch, t_fault, poison)
+    out = tmp_path / "r"
+    code, err = _run_cli(capsys, "run", str(scene), "--out", str(out))
+    return code, err, out
+
+
 def _kept_and_resumed(out: Path, ref_csv: bytes, t_kept: float) -> None:
     """The checkpoint is the last good state; resuming (fault gone) loses nothing."""
     with np.load(out / "checkpoint.npz", allow_pickle=False) as ck:
@@ -109,13 +122,7 @@ def test_solver_stopped_early_ends_the_run_with_exit_3(tmp_path, monkeypatch, ca
 
 def test_a_failure_before_the_first_checkpoint_says_none_is_kept(tmp_path, monkeypatch, capsys):
     scene = _scene(tmp_path, **{"output.checkpoint_every": 1.0})
-
-    def poison(model):
-        model._rb[3] = np.nan
-
-    _fault_after(monkeypatch, 0.3, poison)
-    out = tmp_path / "r"
-    code, err = _run_cli(capsys, "run", str(scene), "--out", str(out))
+    code, err, out = _poisoned_run(tmp_path, monkeypatch, capsys, scene, 0.3)
     assert code == 3
     assert err.strip().endswith("(no checkpoint had been written yet)"), err
     assert not (out / "checkpoint.npz").exists()
@@ -175,13 +182,7 @@ def test_loosened_solve_fails_the_conservation_check_and_stops_the_run(monkeypat
 def test_nan_in_a_field_ends_the_run_and_nothing_is_lost(tmp_path, monkeypatch, capsys):
     scene = _scene(tmp_path)
     ref = _reference(tmp_path, scene)
-
-    def poison(model):
-        model._rb[37] = math.nan
-
-    _fault_after(monkeypatch, 1.1, poison)
-    out = tmp_path / "r"
-    code, err = _run_cli(capsys, "run", str(scene), "--out", str(out))
+    code, err, out = _poisoned_run(tmp_path, monkeypatch, capsys, scene, 1.1)
     assert code == 3
     assert len(err.strip().splitlines()) == 1
     assert "diverged: rho_B is not finite in 1 cells" in err and "t = 1.1" in err

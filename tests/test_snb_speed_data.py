@@ -13,22 +13,26 @@ def _read(path):
         return list(csv.DictReader(fh))
 
 
+def _assert_same_table(committed, fresh, keys, ids=("series", "C0", "n")):
+    """The committed rows are the fresh ones: same ids, values to the 6 digits a table keeps
+    (NaN where the fresh value is NaN)."""
+    kinds = {"series": str, "C0": float, "n": int, "points": int}
+    assert [tuple(kinds[k](r[k]) for k in ids) for r in committed] == [
+        tuple(r[k] for k in ids) for r in fresh
+    ]
+    for old, new in zip(committed, fresh, strict=True):
+        for key in keys:
+            a, b = float(old[key]), new[key]
+            assert (math.isnan(a) and math.isnan(b)) or a == pytest.approx(b, rel=1e-5), key
+
+
 def test_committed_table_is_recomputed_from_the_committed_members():
     table = snb_speed.DATA / "table.csv"
     members = sorted(snb_speed.DATA.glob("*_C0=*_e*.csv"))
     assert members, "no member data committed"
-    committed = _read(table)
     fresh = snb_speed.table(snb_speed.DATA)
-    assert [(r["series"], float(r["C0"]), int(r["n"])) for r in committed] == [
-        (r["series"], r["C0"], r["n"]) for r in fresh
-    ]
-    for old, new in zip(committed, fresh, strict=True):
-        for key in ("V", "V_se", "V_over_vstar", "V_mid_over_vstar", "lambda_dx"):
-            a, b = float(old[key]), new[key]
-            if math.isnan(b):
-                assert math.isnan(a)
-            else:
-                assert a == pytest.approx(b, rel=1e-5), key  # the table keeps 6 digits
+    keys = ("V", "V_se", "V_over_vstar", "V_mid_over_vstar", "lambda_dx")
+    _assert_same_table(_read(table), fresh, keys)
     assert sum(r["n"] for r in fresh) == len(members)
 
 
@@ -45,15 +49,9 @@ def test_member_speed_is_the_late_slope():
 
 
 def test_committed_roughness_table_is_recomputed_from_the_committed_members():
+    keys = ("sigma_end", "sigma_end_se", "sigma_end_c13", "beta", "beta_se")
     committed = _read(snb_speed.DATA / "roughness.csv")
-    fresh = snb_speed.roughness_table(snb_speed.DATA)
-    assert [(r["series"], float(r["C0"]), int(r["n"])) for r in committed] == [
-        (r["series"], r["C0"], r["n"]) for r in fresh
-    ]
-    for old, new in zip(committed, fresh, strict=True):
-        for key in ("sigma_end", "sigma_end_se", "sigma_end_c13", "beta", "beta_se"):
-            a, b = float(old[key]), new[key]
-            assert (math.isnan(a) and math.isnan(b)) or a == pytest.approx(b, rel=1e-5), key
+    _assert_same_table(committed, snb_speed.roughness_table(snb_speed.DATA), keys)
 
 
 def test_ensemble_roughness_is_the_rms_over_members(tmp_path):
@@ -74,11 +72,7 @@ def test_committed_scaling_fits_are_recomputed_from_the_committed_members():
     committed = _read(snb_speed.DATA / "fits.csv")
     fresh = snb_speed.scaling_fits(snb_speed.DATA)
     assert len(committed) == len(fresh)
-    for old, new in zip(committed, fresh, strict=True):
-        assert (old["series"], int(old["points"])) == (new["series"], new["points"])
-        for key in ("exponent", "exponent_se"):
-            a, b = float(old[key]), new[key]
-            assert (math.isnan(a) and math.isnan(b)) or a == pytest.approx(b, rel=1e-5), key
+    _assert_same_table(committed, fresh, ("exponent", "exponent_se"), ids=("series", "points"))
 
 
 def test_scaling_fit_recovers_a_power_law(tmp_path):
