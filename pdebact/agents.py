@@ -43,8 +43,12 @@ import particles
 from particles import raster
 
 from . import fvm, stepping
-from .guard import FixUpLog
-from .scene import Scene
+from .agent_observables import AgentSampler
+from .backends import describe_solver
+from .errors import DivergenceError
+from .guard import ADVICE, FixUpLog, where
+from .scene import Scene, seam_margin
+from .writers import Every, StateWriter, atomic_write_text
 
 #: whether `pdebact.spectral` solves doubly periodic grids (the agents' nutrient)
 SPECTRAL_PERIODIC = True
@@ -289,6 +293,112 @@ class AgentModel:
         """Step to ``t_target`` exactly, in equal steps no longer than ``dt`` (scene dt)."""
         stepping.advance(self, t_target, self.scene.dt if dt is None else dt, on_step)
 
+    # ------------------------------------------------------------------ outputs
+
+    #: agents live in the lab frame (no window), in one process
+    frame_y0 = 0.0
+    partitioned = False
+
+    def run_info(self) -> dict[str, Any]:
+        """Entries this model adds to ``run.json`` (none)."""
+        return {}
+
+    def output_state(self) -> AgentModel:
+        """What the writers read: the model itself (agents run in one process)."""
+        return self
+
+    def make_sampler(self) -> AgentSampler:
+        """The row sampler of ``observables.csv`` (`pdebact.agent_observables`)."""
+        return AgentSampler()
+
+    def checked_fields(self) -> tuple[tuple[str, np.ndarray], ...]:
+        """The fields that must stay finite and ≥ 0 (`pdebact.guard.Guard`)."""
+        return (("c", self.c),)
+
+    def invariant(self) -> tuple[str, str, float]:
+        r"""(name, rule, value) of the guarded total: :math:`\sum c`, never increasing."""
+        return "total nutrient", "non-increasing", float(self._cc.sum())
+
+    def check_state(self) -> None:
+        """The cells' invariants: finite coordinates and lengths, lengths in [0, l_max], unique
+        ids, and (line inoculum) no cell within ``seam_margin`` of the box's periodic seam."""
+        t, st = self.t, self.cells
+        for name in ("x", "y", "theta", "length"):
+            a = getattr(st, name)
+            if not np.isfinite(a).all():
+                n = int((~np.isfinite(a)).sum())
+                raise DivergenceError(
+                    f"cell {name} is not finite for {n} cells at t = {t:.6g}; "
+                    "rerun with a smaller effects.mechanics.tolerance or scene.dt"
+                )
+        l_max = self.params.l_max
+        if st.n and (st.length.min() < 0 or st.length.max() > l_max * (1 + 1e-12)):
+            raise DivergenceError(f"a cell length left [0, l_max = {l_max}] at t = {t:.6g}")
+        if np.unique(st.id).size != st.n:
+            raise DivergenceError(f"cell ids are not unique at t = {t:.6g}")
+        c = self._cc
+        if not np.isfinite(c).all() or c.min() < 0:
+            bad = ~np.isfinite(c) | (c < 0)
+            raise DivergenceError(
+                f"nutrient c is negative or not finite {where(self.grid, bad)} "
+                f"at t = {t:.6g}; {ADVICE}"
+            )
+        Ly = self.box.Ly
+        seam = seam_margin(l_max, self.params.d0)
+        line = self.scene.initial.inoculum == "line"
+        if line and st.n and (st.y.min() < seam or st.y.max() > Ly - seam):
+            raise DivergenceError(
+                f"the colony reached the box's periodic seam y = 0 = Ly at t = {t:.6g} (a cell "
+                f"centre within l_max + d0 = {seam:g} µm of it): past this its fronts would "
+                "measure the box; rerun with a taller box (domain.Ly, domain.ny) or a shorter "
+                "scene.t_end"
+            )
+
+    def vtk_fields(self) -> dict[str, np.ndarray]:
+        """The cell fields of ``fields.pvd``: c and the cells' area fraction per grid cell."""
+        g, st = self.grid, self.cells
+        area = particles.deposit(st.x, st.y, self.areas(), g.nx, g.ny, g.Lx, g.Ly)
+        return {"c": self.c, "cell_area_fraction": area}
+
+    def save_picture(self, path, title: str = "") -> None:
+        """A PNG of the colony over the nutrient."""
+        from .pictures import save_colony_png
+
+        g, st = self.grid, self.cells
+        save_colony_png(
+            path, st.x, st.y, st.theta, st.length, self.params.d0, self.growth_rates(),
+            self.c.reshape(g.ny, g.nx), g.Lx, g.Ly, self.t, title=title,
+        )  # fmt: skip
+
+    def write_final(self, out_dir) -> None:
+        """``final_cells.csv``: x, y, theta, length of every cell at the end (µm, rad)."""
+        st = self.cells
+        lines = ["x,y,theta,length"] + [
+            f"{a!r},{b!r},{c!r},{d!r}"
+            for a, b, c, d in zip(
+                st.x.tolist(), st.y.tolist(), st.theta.tolist(), st.length.tolist(), strict=True
+            )
+        ]
+        atomic_write_text(out_dir / "final_cells.csv", "\n".join(lines) + "\n")
+
+    def solver_description(self) -> str:
+        """One line for ``run.json``: the nutrient's linear solver."""
+        return describe_solver(self.backend, self.linear_method)
+
+    def output_writers(self, out_dir, resume: bool = False) -> list:
+        """The writers of this model's own files: the VTK series of the nutrient field
+        (``fields.pvd``) and of the cells (``cells.pvd``), when ``output.vtk``."""
+        if not self.scene.output.vtk:
+            return []
+        from .vtk import CellSeries, FieldSeries, FieldWriter
+
+        if resume:
+            fields = FieldSeries.resume(out_dir, self.grid.mesh, t_max=self.t)
+            cells = CellSeries.resume(out_dir, t_max=self.t)
+        else:
+            fields, cells = FieldSeries(out_dir, self.grid.mesh), CellSeries(out_dir)
+        return [FieldWriter(fields), CellWriter(cells)]
+
     # ------------------------------------------------------------------ measurements
 
     def covered_area(self) -> float:
@@ -309,3 +419,20 @@ def build_agents(scene: Scene, effects: list) -> AgentModel:
     for effect in effects:
         effect.contribute(spec)
     return AgentModel(scene, spec)
+
+
+class CellWriter(StateWriter):
+    """Drives a `pdebact.vtk.CellSeries` from the run loop: the cells at every output time,
+    with their growth rate, id and readiness to divide."""
+
+    def __init__(self, series) -> None:
+        self.series = series
+        self.trigger = Every(0.0)
+
+    def _write(self, m: AgentModel) -> None:
+        st = m.cells
+        self.series.write(
+            m.t, st.x, st.y, st.theta, st.length, m.params.d0,
+            {"growth_rate": m.growth_rates(), "id": st.id.copy(),
+             "ready": st.ready.astype(np.uint8)},
+        )  # fmt: skip

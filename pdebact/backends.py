@@ -88,3 +88,14 @@ def choose_backend(backend: str, method: str, nonlinear: bool, nx: int) -> str:
     if method == "lu" and nonlinear and nx > 1:
         return "fipy"
     return "spectral"
+
+
+def describe_solver(backend: str, method: str, ranks: int = 1) -> str:
+    """One line for ``run.json`` naming the linear solver of a resolved backend and method."""
+    if backend == "spectral":
+        from .spectral import DESCRIPTION
+
+        return DESCRIPTION
+    from .fvm import describe_linear_solver
+
+    return describe_linear_solver(method, ranks)

@@ -103,11 +103,12 @@ from typing import Any
 import numpy as np
 
 from . import fvm, kernels, stepping
-from .backends import choose_backend, choose_linear_method  # noqa: F401 (re-exported)
+from .backends import choose_backend, choose_linear_method, describe_solver  # noqa: F401
 from .guard import FixUpLog
 from .keyed_noise import keyed_demographic_step
 from .mpi import SerialComm, world
 from .noise import demographic_step, noise_sigma
+from .observables import ContinuumSampler, bacteria_fraction, continuum_fields
 from .scene import Scene, window_sizes
 from .terms import Consumption, ContinuumSpec, Diffusion, Transfer
 from .window import Window
@@ -243,7 +244,56 @@ class RankBlock(WholeGrid):
         return out
 
 
-class ContinuumModel:
+class ContinuumOutputs:
+    """What the run loop, the guard and the writers read of a continuum state.
+
+    Shared by `ContinuumModel` and the gathered `FieldState`; both have ``scene``, ``grid``,
+    ``t``, ``rho_b``, ``c`` and ``window`` (None without a co-moving window).
+    """
+
+    window: Window | None = None
+
+    @property
+    def frame_y0(self) -> float:
+        """Lab-frame height of the grid's bottom edge (the window's offset; 0 without one)."""
+        return self.window.y0 if self.window is not None else 0.0
+
+    def make_sampler(self) -> ContinuumSampler:
+        """The row sampler of ``observables.csv`` (`pdebact.observables`)."""
+        return ContinuumSampler(window=self.window is not None)
+
+    def checked_fields(self) -> tuple[tuple[str, np.ndarray], ...]:
+        """The fields that must stay finite and ≥ 0 (`pdebact.guard.Guard`)."""
+        return (("rho_B", self.rho_b), ("c", self.c))
+
+    def invariant(self) -> tuple[str, str, float]:
+        r"""(name, rule, value) of the guarded total: :math:`\sum(\rho_B + c)`, conserved (with
+        a window: the lab-frame plate, retired rows included and added far-field rows not)."""
+        mass = float((self.rho_b + self.c).sum())
+        if self.window is not None:
+            mass += self.window.mass_outside()
+        return "total mass", "conserved", mass
+
+    def check_state(self) -> None:
+        """Checks beyond fields and total (none for a continuum state)."""
+
+    def vtk_fields(self) -> dict[str, np.ndarray]:
+        """The cell fields of ``fields.pvd``: ρ_B, c, ρ, u (`observables.continuum_fields`)."""
+        return continuum_fields(self.rho_b, self.c)
+
+    def save_picture(self, path, title: str = "") -> None:
+        """A PNG of u = ρ_B/ρ over the plate (lab-frame heights)."""
+        from .pictures import save_fraction_png
+
+        g = self.grid
+        u = bacteria_fraction(self.rho_b, self.c).reshape(g.ny, g.nx)
+        save_fraction_png(path, u, g.Lx, g.Ly, self.t, title=title, y0=self.frame_y0)
+
+    def write_final(self, out_dir) -> None:
+        """Files a finished run adds beyond the pictures (none for a continuum state)."""
+
+
+class ContinuumModel(ContinuumOutputs):
     """A continuum model built from a scene: its grid, fields, equations and noise.
 
     Use `pdebact.build` to make one. ``spec`` lists the terms the scene asked for;
@@ -499,6 +549,29 @@ class ContinuumModel:
                 raise ValueError("checkpoint has no noise generator state")
             self._rng.bit_generator.state = json.loads(rng)
 
+    def solver_description(self) -> str:
+        """One line for ``run.json``: which linear solver this model's equations use."""
+        return describe_solver(self.backend, self.linear_method, self.block.comm.size)
+
+    def run_info(self) -> dict[str, Any]:
+        """Entries this model adds to ``run.json``: the window's bookkeeping, if it has one."""
+        return {"window": self.window.summary()} if self.window is not None else {}
+
+    def output_writers(self, out_dir, resume: bool = False) -> list:
+        """The writers of this model's own files: the VTK field series (``output.vtk``).
+
+        On resume the series is reopened up to the model's time. A partitioned model writes the
+        whole grid's geometry (rank 0 only calls this).
+        """
+        if not self.scene.output.vtk:
+            return []
+        from .vtk import FieldSeries, FieldWriter
+
+        mesh = fvm.LatticeMesh(self.grid) if self.partitioned else self.grid.mesh
+        if resume:
+            return [FieldWriter(FieldSeries.resume(out_dir, mesh, t_max=self.t))]
+        return [FieldWriter(FieldSeries(out_dir, mesh))]
+
     def solver_stats(self) -> dict[str, Any]:
         """Per equation: linear solves, iterations, largest final residual (relative to the
         initial), unconverged solves (`pdebact.guard.SolveStats`), and what the mass fix-up did
@@ -751,11 +824,12 @@ class ContinuumModel:
         stepping.advance(self, t_target, self.scene.dt if dt is None else dt, on_step)
 
 
-class FieldState:
+class FieldState(ContinuumOutputs):
     """A continuum state gathered on one process: what the samplers and writers read.
 
     Has the attributes of a `ContinuumModel` that they use: ``scene``, ``grid``, ``t``,
-    ``steps``, ``rho_b``, ``c`` (whole-grid arrays in FiPy order).
+    ``steps``, ``rho_b``, ``c`` (whole-grid arrays in FiPy order); no window (a partitioned
+    run has none).
     """
 
     def __init__(self, scene, grid, t, steps, rho_b, c) -> None:

@@ -220,6 +220,22 @@ def make_linear_solver(config: SolverConfig) -> object:
     )
 
 
+def describe_linear_solver(method: str, ranks: int = 1) -> str:
+    """One line naming the FiPy linear solver `make_linear_solver` gives for ``method``."""
+    if SUITE == "petsc":
+        return {
+            "lu": f"PETSc LU (FiPy LinearLUSolver), {ranks} MPI rank(s)",
+            "cg": f"PETSc conjugate gradients (FiPy LinearCGSolver), criterion 'initial', "
+            f"{ranks} MPI rank(s)",
+        }[method]
+    if SUITE != "scipy":  # FIPY_SOLVERS set by the user
+        return f"FiPy's {SUITE} suite, {method.upper()} solver"
+    return {
+        "lu": "scipy SuperLU (FiPy LinearLUSolver)",
+        "cg": "scipy conjugate gradients (FiPy LinearCGSolver), criterion 'initial'",
+    }[method]
+
+
 class ImplicitEquation:
     r"""One backward-Euler step of :math:`\partial_t f = \nabla\cdot(\Gamma\nabla f) - k f + s`.
 

@@ -4,10 +4,12 @@ A run whose state breaks one stops before anything of that state is written (so 
 checkpoint is the last good state) with a `DivergenceError`: one line saying which quantity
 failed, where, at what time, and how to rerun.
 
-Continuum: ρ_B and c finite and ≥ 0; total mass ∫(ρ_B + c) equal to its initial value within
-`MASS_TOLERANCE` (relative) of the run's first state (kept in the checkpoint, `Guard.state`).
-Agents: cell coordinates and lengths finite, lengths in [0, l_max], ids unique, total nutrient
-never increasing (beyond round-off).
+The guard asks the state what to check and never what kind of model it is: its own checks
+(``check_state``), its fields (``checked_fields``: finite and ≥ 0) and one guarded total
+(``invariant``: conserved within `MASS_TOLERANCE` of the run's first state, kept in the
+checkpoint by `Guard.state`; or never increasing). Continuum: ρ_B and c, the total mass
+∫(ρ_B + c), conserved. Agents: cell coordinates and lengths finite, lengths in [0, l_max], ids
+unique; c; the total nutrient, never increasing (beyond round-off).
 
 Every step, two more nets (raised as `SolverError`, reported as a divergence):
 
@@ -27,7 +29,6 @@ from typing import Any
 import numpy as np
 
 from .errors import DivergenceError, SolverError
-from .scene import seam_margin
 
 #: relative error of the total mass that counts as a failure (conservation is exact to round-off)
 MASS_TOLERANCE = 1e-10
@@ -35,7 +36,8 @@ MASS_TOLERANCE = 1e-10
 ADVICE = "rerun with a smaller scene.dt or a finer grid (domain.nx, domain.ny)"
 
 
-def _where(grid, bad: np.ndarray) -> str:
+def where(grid, bad: np.ndarray) -> str:
+    """Where on the grid the mask ``bad`` is true: count and first cell centre."""
     k = int(np.flatnonzero(bad)[0])
     x = (k % grid.nx + 0.5) * grid.dx
     y = (k // grid.nx + 0.5) * grid.dy
@@ -232,16 +234,34 @@ class Guard:
         v = float(value)
         self.reference = None if math.isnan(v) else v
 
-    def __call__(self, model, kind: str) -> None:
-        if kind == "agents":
-            self._agents(model)
-        else:
-            self._continuum(model)
+    def __call__(self, view) -> None:
+        """Check a state: its own checks (``view.check_state()``), its fields (finite, ≥ 0:
+        ``view.checked_fields()``) and its guarded total (``view.invariant()``: conserved to
+        `MASS_TOLERANCE` of the first check, or never increasing beyond round-off)."""
+        view.check_state()
+        self._fields(view, view.checked_fields())
+        name, rule, total = view.invariant()
+        t = view.t
+        ref = self.reference
+        if rule == "conserved":
+            if ref is None:
+                self.reference = total
+            elif abs(total - ref) > MASS_TOLERANCE * max(abs(ref), 1e-300):
+                rel = abs(total - ref) / max(abs(ref), 1e-300)
+                raise DivergenceError(
+                    f"{name} changed by {rel:.3g} (relative; allowed {MASS_TOLERANCE:g}) at "
+                    f"t = {t:.6g}; {ADVICE}"
+                )
+        elif rule == "non-increasing":
+            if ref is not None and total > ref * (1 + 1e-12) + 1e-300:
+                raise DivergenceError(f"{name} increased at t = {t:.6g}; {ADVICE}")
+            self.reference = total
+        else:  # pragma: no cover - a model's programming error
+            raise ValueError(f"unknown invariant rule {rule!r}")
 
-    def fields(self, model, kind: str) -> None:
-        """Only the fields' checks (finite, ≥ 0), no mass: for a state caught mid-step."""
-        fields = (("c", model.c),) if kind == "agents" else (("rho_B", model.rho_b), ("c", model.c))
-        self._fields(model, fields)
+    def fields(self, view) -> None:
+        """Only the fields' checks (finite, ≥ 0), no total: for a state caught mid-step."""
+        self._fields(view, view.checked_fields())
 
     def _fields(self, model, fields) -> None:
         t = model.t
@@ -249,63 +269,10 @@ class Guard:
             bad = ~np.isfinite(f)
             if bad.any():
                 raise DivergenceError(
-                    f"{name} is not finite {_where(model.grid, bad)} at t = {t:.6g}; {ADVICE}"
+                    f"{name} is not finite {where(model.grid, bad)} at t = {t:.6g}; {ADVICE}"
                 )
             bad = f < 0
             if bad.any():
                 raise DivergenceError(
-                    f"{name} is negative {_where(model.grid, bad)} at t = {t:.6g}; {ADVICE}"
+                    f"{name} is negative {where(model.grid, bad)} at t = {t:.6g}; {ADVICE}"
                 )
-
-    def _continuum(self, model) -> None:
-        t = model.t
-        self._fields(model, (("rho_B", model.rho_b), ("c", model.c)))
-        mass = float((model.rho_b + model.c).sum())
-        win = getattr(model, "window", None)
-        if win is not None:  # retired rows less the far-field rows added: the lab-frame plate
-            mass += win.mass_outside()
-        if self.reference is None:
-            self.reference = mass
-        elif abs(mass - self.reference) > MASS_TOLERANCE * max(abs(self.reference), 1e-300):
-            rel = abs(mass - self.reference) / max(abs(self.reference), 1e-300)
-            raise DivergenceError(
-                f"total mass changed by {rel:.3g} (relative; allowed {MASS_TOLERANCE:g}) at "
-                f"t = {t:.6g}; {ADVICE}"
-            )
-
-    def _agents(self, model) -> None:
-        t, st = model.t, model.cells
-        for name in ("x", "y", "theta", "length"):
-            a = getattr(st, name)
-            if not np.isfinite(a).all():
-                n = int((~np.isfinite(a)).sum())
-                raise DivergenceError(
-                    f"cell {name} is not finite for {n} cells at t = {t:.6g}; "
-                    "rerun with a smaller effects.mechanics.tolerance or scene.dt"
-                )
-        l_max = model.params.l_max
-        if st.n and (st.length.min() < 0 or st.length.max() > l_max * (1 + 1e-12)):
-            raise DivergenceError(f"a cell length left [0, l_max = {l_max}] at t = {t:.6g}")
-        if np.unique(st.id).size != st.n:
-            raise DivergenceError(f"cell ids are not unique at t = {t:.6g}")
-        c = model.c
-        if not np.isfinite(c).all() or c.min() < 0:
-            bad = ~np.isfinite(c) | (c < 0)
-            raise DivergenceError(
-                f"nutrient c is negative or not finite {_where(model.grid, bad)} "
-                f"at t = {t:.6g}; {ADVICE}"
-            )
-        total = float(c.sum())
-        if self.reference is not None and total > self.reference * (1 + 1e-12) + 1e-300:
-            raise DivergenceError(f"total nutrient increased at t = {t:.6g}; {ADVICE}")
-        self.reference = total
-        Ly = model.box.Ly
-        seam = seam_margin(l_max, model.params.d0)
-        line = model.scene.initial.inoculum == "line"
-        if line and st.n and (st.y.min() < seam or st.y.max() > Ly - seam):
-            raise DivergenceError(
-                f"the colony reached the box's periodic seam y = 0 = Ly at t = {t:.6g} (a cell "
-                f"centre within l_max + d0 = {seam:g} µm of it): past this its fronts would "
-                "measure the box; rerun with a taller box (domain.Ly, domain.ny) or a shorter "
-                "scene.t_end"
-            )

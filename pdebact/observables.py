@@ -41,6 +41,12 @@ def bacteria_fraction(rho_b: np.ndarray, c: np.ndarray) -> np.ndarray:
     return u
 
 
+def continuum_fields(rho_b: np.ndarray, c: np.ndarray) -> dict[str, np.ndarray]:
+    r"""The fields a continuum state is written as (VTK): :math:`\rho_B`, :math:`c`,
+    :math:`\rho = \rho_B + c` and :math:`u = \rho_B/\rho`."""
+    return {"rho_B": rho_b, "c": c, "rho": rho_b + c, "u": bacteria_fraction(rho_b, c)}
+
+
 def front_position(u: np.ndarray, cell_volume: float, Lx: float) -> float:
     r""":math:`L_x^{-1}\sum_i u_i V_i` for cells of equal volume."""
     return float(u.sum() * cell_volume / Lx)

@@ -27,7 +27,6 @@ import tomllib
 from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from types import SimpleNamespace
 from typing import Any
 
 import numpy as np
@@ -187,7 +186,7 @@ class Frames(Sequence):
         return Frame(float(t), fields, cells, "vtk")
 
     def _load_checkpoint(self) -> Frame:
-        from .runner import vtk_fields
+        from .observables import continuum_fields
 
         arrays = self._run.checkpoint()
         t = float(arrays["t"])
@@ -195,8 +194,8 @@ class Frames(Sequence):
             fields = {"c": arrays["c"].reshape(self._shape())}
             cells = {k: arrays[k] for k in ("x", "y", "theta", "length", "id", "ready")}
             return Frame(t, fields, cells, "checkpoint")
-        state = SimpleNamespace(rho_b=arrays["rho_b"], c=arrays["c"])
-        fields = {k: v.reshape(self._shape()) for k, v in vtk_fields(state, "continuum").items()}
+        fields = continuum_fields(arrays["rho_b"], arrays["c"])
+        fields = {k: v.reshape(self._shape()) for k, v in fields.items()}
         return Frame(t, fields, None, "checkpoint")
 
 

@@ -2,9 +2,14 @@
 
 `run` is the Python entry point behind ``pdebact run``, `resume` the one behind
 ``pdebact resume``. *When* output happens is set by `output_times` (and the checkpoint
-interval); *what* is measured by the sampler of the scene's kind (`pdebact.observables`);
-*where* it goes by the writers (`pdebact.writers`, `pdebact.pictures`). Writers never change the
-state of the model.
+interval); *what* is measured by the model's sampler (``model.make_sampler()``); *where* it
+goes by the CSV log and a list of writers, each with its trigger (`pdebact.writers.Every`): the
+model's own (``model.output_writers``: VTK series) and the snapshot pictures. Writers never
+change the state of the model. The loop never asks what kind of model it runs: a model provides
+``step``, ``output_state``, ``make_sampler``, ``output_writers``, ``write_final``,
+``save_picture``, ``checked_fields``/``invariant``/``check_state`` (the guard's), ``backend``,
+``solver_description``, ``solver_stats``, ``run_info``, ``checkpoint_arrays``/``restore`` and
+``partitioned`` (`docs/architecture.md`).
 
 Order within a run: write ``scene.toml``; build; sample t = 0; then for each output interval
 [t_{k-1}, t_k]: ``n = ceil((t_k - t_{k-1})/dt)`` equal steps of ``h = (t_k - t_{k-1})/n``, sample at
@@ -38,11 +43,18 @@ import numpy as np
 from .builder import build
 from .errors import DivergenceError, SceneError, SolverError
 from .guard import Guard
-from .observables import ContinuumSampler, bacteria_fraction
-from .pictures import save_colony_png, save_fraction_png, save_run_plot
+from .pictures import save_run_plot
 from .scene import Scene, load_scene, scene_from_dict
 from .stepping import steps_in
-from .writers import CsvWriter, MemoryLog, atomic_path, atomic_write_text, read_csv
+from .writers import (
+    CsvWriter,
+    MemoryLog,
+    PictureWriter,
+    StateWriter,
+    atomic_path,
+    atomic_write_text,
+    read_csv,
+)  # fmt: skip
 
 RUN_MARKERS = ("scene.toml", "observables.csv")
 CHECKPOINT = "checkpoint.npz"
@@ -162,61 +174,6 @@ def _stop_on_signals():
             signal.signal(s, h)
 
 
-def _sampler_for(scene: Scene):
-    if scene.kind == "agents":
-        from .agent_observables import AgentSampler
-
-        return AgentSampler()
-    return ContinuumSampler(window=bool(scene.domain.window))
-
-
-def snapshot_png(path: Path, scene: Scene, model) -> None:
-    """Picture of the current state: ρ_B/ρ (continuum) or the colony over the nutrient (agents)."""
-    g = model.grid
-    if scene.kind == "agents":
-        st = model.cells
-        save_colony_png(
-            path, st.x, st.y, st.theta, st.length, model.params.d0, model.growth_rates(),
-            model.c.reshape(g.ny, g.nx), g.Lx, g.Ly, model.t, title=scene.name,
-        )  # fmt: skip
-    else:
-        u = bacteria_fraction(model.rho_b, model.c).reshape(g.ny, g.nx)
-        win = getattr(model, "window", None)
-        save_fraction_png(path, u, g.Lx, g.Ly, model.t, title=scene.name, y0=win.y0 if win else 0.0)
-
-
-def _final_outputs(out_dir: Path, scene: Scene, model, observables) -> None:
-    """What a run writes at its end: pictures, and for agents the final cells."""
-    if scene.kind == "agents":
-        st = model.cells
-        lines = ["x,y,theta,length"] + [
-            f"{a!r},{b!r},{c!r},{d!r}"
-            for a, b, c, d in zip(
-                st.x.tolist(), st.y.tolist(), st.theta.tolist(), st.length.tolist(), strict=True
-            )
-        ]
-        atomic_write_text(out_dir / "final_cells.csv", "\n".join(lines) + "\n")
-        if scene.output.png:
-            snapshot_png(out_dir / "final.png", scene, model)
-            save_run_plot(out_dir / "observables.png", scene, observables)
-        return
-    if scene.output.png:
-        snapshot_png(out_dir / "final.png", scene, model)
-        save_run_plot(out_dir / "observables.png", scene, observables)
-
-
-def vtk_fields(model, kind: str) -> dict[str, np.ndarray]:
-    """The cell fields written to ``fields.pvd``: continuum ρ_B, c, ρ, u; agents c, cell area."""
-    if kind == "agents":
-        import particles
-
-        g, st = model.grid, model.cells
-        area = particles.deposit(st.x, st.y, model.areas(), g.nx, g.ny, g.Lx, g.Ly)
-        return {"c": model.c, "cell_area_fraction": area}
-    rho_b, c = model.rho_b, model.c
-    return {"rho_B": rho_b, "c": c, "rho": rho_b + c, "u": bacteria_fraction(rho_b, c)}
-
-
 def _communicator(scene: Scene):
     """MPI's world for a partitioned run (``solver.backend = "petsc"``), else one rank.
 
@@ -226,7 +183,7 @@ def _communicator(scene: Scene):
     from . import solver_suite
     from .mpi import SerialComm, world
 
-    if scene.kind == "continuum" and scene.solver.backend == "petsc":
+    if scene.solver.backend == "petsc":  # continuum scenes only (`pdebact.scene` checks)
         solver_suite.request("petsc")
         return world()
     return SerialComm()
@@ -257,30 +214,6 @@ def _on_root(comm, fn):
     return result
 
 
-def _solver_description(model) -> str:
-    if getattr(model, "backend", "fipy") == "spectral":
-        return (
-            "pdebact.spectral: direct DCT/FFT-along-x + tridiagonal solves (2D FFT when doubly "
-            "periodic) for constant coefficients, preconditioned CG (criterion 'initial', "
-            "round-off floor) otherwise"
-        )
-    from .fvm import SUITE
-
-    if SUITE == "petsc":
-        ranks = model.block.comm.size if hasattr(model, "block") else 1
-        return {
-            "lu": f"PETSc LU (FiPy LinearLUSolver), {ranks} MPI rank(s)",
-            "cg": f"PETSc conjugate gradients (FiPy LinearCGSolver), criterion 'initial', "
-            f"{ranks} MPI rank(s)",
-        }[model.linear_method]
-    if SUITE != "scipy":  # FIPY_SOLVERS set by the user
-        return f"FiPy's {SUITE} suite, {model.linear_method.upper()} solver"
-    return {
-        "lu": "scipy SuperLU (FiPy LinearLUSolver)",
-        "cg": "scipy conjugate gradients (FiPy LinearCGSolver), criterion 'initial'",
-    }[model.linear_method]
-
-
 class _Run:
     """The state of one run loop: model, sampler, writers, position in the output plan."""
 
@@ -297,76 +230,42 @@ class _Run:
         t0 = time.perf_counter()
         self.model = build(scene)
         self.timings["build"] = time.perf_counter() - t0
-        self.sampler = _sampler_for(scene)
+        self.sampler = self.model.make_sampler()
         self.log = MemoryLog(self.sampler.columns)
         self.csv: CsvWriter | None = None
-        self.vtk: list = []  # VTK series writers (output.vtk)
+        self.writers: list[StateWriter] = []  # what rank 0 writes at the output times
         self.guard = Guard()
         self.k = 1  # index of the output time being stepped to
         self.i = 0  # steps done inside the current interval
         self.last_checkpoint_t = 0.0
-        self.last_snapshot_t = -1.0
 
     # -------------------------------------------------------------- output
 
     def view(self):
-        """What the writers read (`ContinuumModel.output_state`): the model, or its gathered
+        """What the writers read (``model.output_state()``): the model, or its gathered
         fields on rank 0 and None elsewhere (collective when partitioned)."""
-        m = self.model
-        return m.output_state() if hasattr(m, "output_state") else m
+        return self.model.output_state()
 
-    def open_vtk(self, resume: bool = False) -> None:
-        """Start (or, on resume, reopen up to the model's time) the VTK series of this run."""
-        if self.out_dir is None or not self.scene.output.vtk or not self.root:
+    def open_writers(self, resume: bool = False) -> None:
+        """The writers of this run, in the order they write at each output time: the model's
+        own (VTK series, ``output.vtk``), then the snapshot PNGs (``output.png_every``). On
+        resume they continue from the model's time."""
+        if self.out_dir is None or not self.root:
             return
-        from .vtk import CellSeries, FieldSeries
-
-        mesh = self.model.grid.mesh
-        if getattr(self.model, "partitioned", False):
-            from .fvm import LatticeMesh
-
-            mesh = LatticeMesh(self.model.grid)  # the whole grid's geometry
-        if resume:
-            self.vtk = [FieldSeries.resume(self.out_dir, mesh, t_max=self.model.t)]
-            if self.scene.kind == "agents":
-                self.vtk.append(CellSeries.resume(self.out_dir, t_max=self.model.t))
-        else:
-            self.vtk = [FieldSeries(self.out_dir, mesh)]
-            if self.scene.kind == "agents":
-                self.vtk.append(CellSeries(self.out_dir))
-
-    def write_vtk(self, m) -> None:
-        if not self.vtk:
-            return
-        win = getattr(m, "window", None)
-        self.vtk[0].write(m.t, vtk_fields(m, self.scene.kind), y0=win.y0 if win else 0.0)
-        if len(self.vtk) > 1:
-            st = m.cells
-            self.vtk[1].write(
-                m.t, st.x, st.y, st.theta, st.length, m.params.d0,
-                {"growth_rate": m.growth_rates(), "id": st.id.copy(),
-                 "ready": st.ready.astype(np.uint8)},
-            )  # fmt: skip
-
-    def write_snapshot(self, m) -> None:
-        """A PNG of the state every ``output.png_every`` (at the output times, from t = 0)."""
-        out = self.out_dir
-        if out is None or not self.scene.output.png:
-            return
-        t, every = m.t, self.scene.output.png_every
-        k = int(np.floor(t / every + 1e-9))
-        if t > 0 and k <= int(np.floor(self.last_snapshot_t / every + 1e-9)):
-            return
-        (out / "snapshots").mkdir(exist_ok=True)
-        snapshot_png(out / "snapshots" / f"{self.scene.name}_{k:05d}.png", self.scene, m)
-        self.last_snapshot_t = t
+        self.writers = list(self.model.output_writers(self.out_dir, resume=resume))
+        out = self.scene.output
+        if out.png:
+            pictures = PictureWriter(self.out_dir, self.scene.name, out.png_every)
+            if resume:
+                pictures.trigger.seen(self.model.t)
+            self.writers.append(pictures)
 
     def sample(self) -> None:
         t1 = time.perf_counter()
         m = self.view()
 
         def check_and_measure():
-            self.guard(m, self.scene.kind)  # before anything of this state is written
+            self.guard(m)  # before anything of this state is written
             return self.sampler(m)
 
         row = _on_root(self.comm, check_and_measure)
@@ -375,8 +274,8 @@ class _Run:
         if self.root:
             if self.csv is not None:
                 self.csv.write(row)
-            self.write_vtk(m)
-            self.write_snapshot(m)
+            for w in self.writers:
+                w.offer(m)
         self.timings["sample"] += t2 - t1
         self.timings["write"] += time.perf_counter() - t2
 
@@ -420,7 +319,7 @@ class _Run:
         model, times = self.model, self.times
         bar = _progress(self.scene.t_end, self.progress, self.scene.name, initial=model.t)
         every_ckpt = self.scene.output.checkpoint_every
-        partitioned = getattr(model, "partitioned", False)
+        partitioned = model.partitioned
         try:
             with _stop_on_signals() as flag:
                 while self.k < len(times):
@@ -433,13 +332,13 @@ class _Run:
                             model.step(h)
                         except SolverError as exc:  # a failed solve (all ranks alike)
                             if not partitioned:  # a NaN or negative value is named first
-                                self.guard.fields(model, self.scene.kind)
+                                self.guard.fields(model)
                             err = exc.at(model.t)
                             err.collective = partitioned
                             raise err from None
                         except (ValueError, FloatingPointError, ZeroDivisionError):
                             if not partitioned:  # the guard is collective when partitioned
-                                self.guard(model, self.scene.kind)  # names what broke
+                                self.guard(model)  # names what broke
                             raise
                         self.i += 1
                         bar.update(h)
@@ -471,9 +370,11 @@ class _Run:
             bar.close()
 
     def close(self) -> None:
-        """Close the CSV writer (idempotent)."""
+        """Close the CSV writer and the state writers (idempotent)."""
         if self.csv is not None:
             self.csv.close()
+        for w in self.writers:
+            w.close()
 
     def finish(self, t_start: float) -> RunResult:
         observables = self.log.arrays()
@@ -482,7 +383,10 @@ class _Run:
             t1 = time.perf_counter()
             view = self.view()
             if self.root:
-                _final_outputs(out_dir, scene, view, observables)
+                view.write_final(out_dir)
+                if scene.output.png:
+                    view.save_picture(out_dir / "final.png", title=scene.name)
+                    save_run_plot(out_dir / "observables.png", scene, observables)
             self.timings["write"] += time.perf_counter() - t1
         wall = time.perf_counter() - t_start
         if out_dir is not None and self.root:
@@ -494,8 +398,8 @@ class _Run:
                 "grid_cells": model.grid.n_cells,
                 "mpi_ranks": self.comm.size,
                 "solver": {
-                    "backend": getattr(model, "backend", "fipy"),
-                    "linear_solver": _solver_description(model),
+                    "backend": model.backend,
+                    "linear_solver": model.solver_description(),
                     "tolerance": scene.solver.tolerance,
                     "stats": model.solver_stats(),
                 },
@@ -504,9 +408,7 @@ class _Run:
                 "seconds_per_step": self.timings["step"] / max(model.steps, 1),
                 "versions": _versions(),
             }
-            win = getattr(model, "window", None)
-            if win is not None:
-                meta["window"] = win.summary()
+            meta.update(model.run_info())
             atomic_write_text(out_dir / "run.json", json.dumps(meta, indent=2) + "\n")
         return RunResult(scene, observables, model, out_dir, wall, self.timings, self.comm.rank)
 
@@ -554,7 +456,7 @@ def run(
     try:
         if out_dir is not None and r.root:
             r.csv = CsvWriter(out_dir / "observables.csv", r.sampler.columns)
-        r.open_vtk()
+        r.open_writers()
         r.sample()
         r.loop()
     except DivergenceError as exc:
@@ -619,7 +521,6 @@ def resume(out: str | os.PathLike, progress: bool | None = None) -> RunResult:
     if "guard" in arrays:  # checkpoints before the guard's state was kept: from here
         r.guard.set_state(arrays["guard"])
     r.k, r.i, r.last_checkpoint_t = k, i, r.model.t
-    r.last_snapshot_t = r.model.t
     # keep the observables written up to the checkpoint, drop any later rows
     csv_path = out_dir / "observables.csv"
     try:
@@ -636,7 +537,7 @@ def resume(out: str | os.PathLike, progress: bool | None = None) -> RunResult:
             lines = csv_path.read_text(encoding="utf-8").splitlines(keepends=True)
             atomic_write_text(csv_path, "".join(lines[: rows + 1]))  # header + the rows kept
             r.csv = CsvWriter(csv_path, r.sampler.columns, append=True)
-        r.open_vtk(resume=True)
+        r.open_writers(resume=True)
         r.loop()
     except DivergenceError as exc:
         exc.checkpoint_t = r.kept_checkpoint_t()

@@ -90,6 +90,13 @@ if TYPE_CHECKING:  # the grid type only; importing fvm would import FiPy
 
 __all__ = ["SpectralEquation", "ConstantSolver"]
 
+#: what ``run.json`` says of this layer's linear solves
+DESCRIPTION = (
+    "pdebact.spectral: direct DCT/FFT-along-x + tridiagonal solves (2D FFT when doubly "
+    "periodic) for constant coefficients, preconditioned CG (criterion 'initial', round-off "
+    "floor) otherwise"
+)
+
 _TRANSFORMS = ("lines", "dct")
 _PRECONDITIONERS = ("auto", "jacobi", "spectral", "blend")
 # Up to this many x modes the y systems would be solved one mode at a time by LAPACK dptsv (≈ 8 µs

@@ -46,7 +46,7 @@ from xml.sax.saxutils import quoteattr
 
 import numpy as np
 
-from .writers import atomic_path
+from .writers import Every, StateWriter, atomic_path
 
 __all__ = [
     "CAP_POINTS",
@@ -678,3 +678,15 @@ class CellSeries(_Series):
                 raise OSError(f"VTK could not write {tmp}")
 
         return self._add_frame(t_f, _write)
+
+
+class FieldWriter(StateWriter):
+    """Drives a `FieldSeries` from the run loop: one frame of ``view.vtk_fields()`` at every
+    output time, in lab-frame heights (``view.frame_y0``)."""
+
+    def __init__(self, series: FieldSeries) -> None:
+        self.series = series
+        self.trigger = Every(0.0)
+
+    def _write(self, view) -> None:
+        self.series.write(view.t, view.vtk_fields(), y0=view.frame_y0)

@@ -114,3 +114,65 @@ def read_csv(path: str | os.PathLike) -> dict[str, np.ndarray]:
     """Read an ``observables.csv`` back into one float array per column."""
     data = np.genfromtxt(path, delimiter=",", names=True, dtype=float, ndmin=1)
     return {name: np.atleast_1d(data[name]).astype(float) for name in data.dtype.names}
+
+
+class Every:
+    """A writer's trigger: due at the first state it sees and then whenever ``t`` has passed a
+    new whole multiple of ``interval`` (``interval = 0``: at every state it is offered).
+
+    The run loop offers its writers the state at each output time only, so a trigger fires at
+    the first output time at or past each multiple. ``last`` is the time it last fired; a
+    resumed run sets it to the checkpoint's time (`Every.seen`).
+    """
+
+    def __init__(self, interval: float = 0.0) -> None:
+        self.interval = float(interval)
+        self.last: float | None = None
+
+    def _index(self, t: float) -> int:
+        return int(math.floor(t / self.interval + 1e-9))
+
+    def due(self, t: float) -> bool:
+        if self.last is None or self.interval <= 0.0:
+            return True
+        return self._index(t) > self._index(self.last)
+
+    def seen(self, t: float) -> None:
+        """Record that the state at ``t`` was written (or, on resume, had been)."""
+        self.last = float(t)
+
+
+class StateWriter:
+    """A writer the run loop drives: ``write(view)`` when ``trigger.due(view.t)``.
+
+    ``write`` reads the state (a model, or its gathered view) and never changes it; ``close``
+    ends its files. Subclasses set ``trigger`` and implement `_write`.
+    """
+
+    trigger: Every
+
+    def offer(self, view) -> None:
+        """Write ``view`` if the trigger is due at its time."""
+        if self.trigger.due(view.t):
+            self._write(view)
+            self.trigger.seen(view.t)
+
+    def _write(self, view) -> None:  # pragma: no cover - abstract
+        raise NotImplementedError
+
+    def close(self) -> None:
+        """End the writer's files (nothing by default)."""
+
+
+class PictureWriter(StateWriter):
+    """``snapshots/NAME_KKKKK.png`` every ``interval`` of time: the view's own picture
+    (``view.save_picture(path, title)``), K the index of the multiple of ``interval``."""
+
+    def __init__(self, out_dir: Path, name: str, interval: float) -> None:
+        self.folder, self.name = Path(out_dir) / "snapshots", name
+        self.trigger = Every(interval)
+
+    def _write(self, view) -> None:
+        self.folder.mkdir(exist_ok=True)
+        k = self.trigger._index(view.t)
+        view.save_picture(self.folder / f"{self.name}_{k:05d}.png", title=self.name)

@@ -36,7 +36,7 @@ def test_an_inoculum_at_the_seam_is_refused(overrides, key):
 def test_cells_given_one_by_one_may_sit_on_the_seam():
     over = SMALL | {"initial.inoculum": "cells", "initial.cells": [[10.0, 0.0, 0.0, 1.0]]}
     m = pdebact.build(pdebact.load_scene("agents-line", over))
-    Guard()(m, "agents")  # no refusal: the caller interprets such a colony's fronts
+    Guard()(m)  # no refusal: the caller interprets such a colony's fronts
 
 
 def test_a_colony_that_reaches_the_seam_stops_before_it_is_measured(tmp_path):

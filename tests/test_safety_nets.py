@@ -292,7 +292,7 @@ def test_csv_is_closed_when_the_first_sample_fails(tmp_path, monkeypatch):
     def broken(self, resume=False):
         raise OSError("disk full")
 
-    monkeypatch.setattr(runner._Run, "open_vtk", broken)
+    monkeypatch.setattr(runner._Run, "open_writers", broken)
     with pytest.raises(OSError, match="disk full"):
         pdebact.run(pdebact.load_scene(_scene(tmp_path)), out=tmp_path / "r")
     assert closed
