@@ -9,12 +9,12 @@ model of growing, dividing rod-shaped cells (package ``particles``).
 >>> result.observables["front_position"]   # doctest: +SKIP
 """
 
-from .builder import build
 from .errors import DivergenceError, SceneError
-from .results import RunFolder, SweepFolder, open_run, open_sweep
-from .runner import RunInterrupted, RunResult, resume, run
+from .models.builder import build
+from .runs.results import RunFolder, SweepFolder, open_run, open_sweep
+from .runs.runner import RunInterrupted, RunResult, resume, run
+from .runs.sweep import SweepResult, sweep
 from .scene import Scene, builtin_scenes, load_scene, scene_from_dict
-from .sweep import SweepResult, sweep  # noqa: E402  (the function shadows the module name)
 
 __version__ = "0.1.0"
 

@@ -13,9 +13,9 @@ from collections.abc import Sequence
 from pathlib import Path
 
 from .errors import DivergenceError, SceneError
-from .runner import RunInterrupted
-from .sweep import add_parser as _add_sweep_parser
-from .sweep import main as _sweep_main
+from .runs.runner import RunInterrupted
+from .runs.sweep import add_parser as _add_sweep_parser
+from .runs.sweep import main as _sweep_main
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -68,7 +68,7 @@ def _parser() -> argparse.ArgumentParser:
     d.add_argument("--debug", action="store_true", help=argparse.SUPPRESS)
 
     b = sub.add_parser("bench", help="time a step per model, grid size and solver layer")
-    from .bench import add_arguments as _bench_arguments
+    from .runs.bench import add_arguments as _bench_arguments
 
     _bench_arguments(b)
     b.add_argument("--debug", action="store_true", help=argparse.SUPPRESS)
@@ -80,7 +80,7 @@ def _parser() -> argparse.ArgumentParser:
 
 
 def _cmd_scenes() -> int:
-    from .scene import builtin_scenes, load_scene
+    from .scene.schema import builtin_scenes, load_scene
 
     for name in builtin_scenes():
         scene = load_scene(name, check_memory=False)
@@ -110,7 +110,7 @@ def _scene_for_run(args: argparse.Namespace):
     ``--solver petsc`` also draws the noise from keyed streams (``effects.noise.generator =
     "keyed"``), which a run split over ranks needs.
     """
-    from .scene import load_scene
+    from .scene.schema import load_scene
 
     overrides = list(args.overrides)
     if args.solver is not None:
@@ -126,7 +126,7 @@ def _scene_for_run(args: argparse.Namespace):
 def _refuse_unsplit_ranks(scene) -> None:
     """Under ``mpiexec -n P`` (P > 1) only a partitioned scene may run: any other would run
     whole on every rank, into the same files."""
-    from .mpi import launched_ranks
+    from .parallel.comm import launched_ranks
 
     ranks = launched_ranks()
     if ranks > 1 and scene.solver.backend != "petsc":
@@ -138,7 +138,7 @@ def _refuse_unsplit_ranks(scene) -> None:
 
 
 def _cmd_run(args: argparse.Namespace) -> int:
-    from .runner import run
+    from .runs.runner import run
 
     scene = _scene_for_run(args)
     _refuse_unsplit_ranks(scene)
@@ -146,7 +146,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
     if out is None:
         out = Path("runs") / f"{scene.name}-{time.strftime('%Y%m%d-%H%M%S')}"
         if scene.solver.backend == "petsc":  # one folder for all ranks: rank 0's clock
-            from .mpi import world
+            from .parallel.comm import world
 
             out = world().bcast(out, root=0)
     progress = False if args.no_progress else None
@@ -155,8 +155,8 @@ def _cmd_run(args: argparse.Namespace) -> int:
 
 
 def _cmd_resume(args: argparse.Namespace) -> int:
-    from .runner import resume
-    from .scene import load_scene
+    from .runs.runner import resume
+    from .scene.schema import load_scene
 
     scene_file = Path(args.out) / "scene.toml"
     if scene_file.is_file():
@@ -176,7 +176,7 @@ def _mpi_world_size() -> int:
 
 def _fail(code: int, message: str | None, exc: BaseException | None = None) -> int:
     """Report a failure and return its exit status. In a job of several MPI ranks, an error
-    that every rank has (raised collectively, see `pdebact.runner`) is printed by rank 0 only
+    that every rank has (raised collectively, see `pdebact.runs.runner`) is printed by rank 0 only
     and ends every rank normally; any other ends the whole job with MPI_Abort, so that no rank
     is left waiting in a collective for one that has gone."""
     size = _mpi_world_size()
@@ -217,14 +217,14 @@ def _main(args: argparse.Namespace) -> int:
         if args.command == "resume":
             return _cmd_resume(args)
         if args.command == "bench":
-            from .bench import run_from_args
+            from .runs.bench import run_from_args
 
             run_from_args(args)
             return 0
         if args.command == "sweep":
             return _sweep_main(args)
         if args.command == "render":
-            from .render import render
+            from .runs.render import render
 
             files = render(args.out, fmt=args.format, every=args.every, out=args.to)
             print(f"wrote {len(files)} files to {files[-1].parent}/" if files else "no frames")

@@ -60,7 +60,8 @@ def semidiscrete_front_speed(g: float, d_eff: float, dx: float) -> tuple[float, 
 
 
 def discrete_front_speed(g: float, d_eff: float, dx: float, dt: float) -> tuple[float, float]:
-    r"""Speed and decay rate of the front of this package's scheme (`pdebact.continuum`), no noise.
+    r"""Speed and decay rate of the front of this package's scheme (`pdebact.models.continuum`), no
+    noise.
 
     Ahead of the front the step is
     :math:`\rho^{n+1}(1 - \Delta t\,D s(\lambda)) = (1 + g\Delta t)\rho^n`

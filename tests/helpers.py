@@ -64,8 +64,9 @@ def assert_raw_conservation(model) -> None:
     """The raw solves' conservation errors of the last step against what their tolerance allows.
 
     A solve of a conserving operator leaks at most √n‖r‖/Σb of its total, ‖r‖ within the
-    tolerance it stopped at: half the fix-up's budget (`pdebact.guard.SolveReport.mass_budget`).
-    The fix-up then restores the total; this checks the solve *before* it did.
+    tolerance it stopped at: half the fix-up's budget
+    (`pdebact.solvers.reports.SolveReport.mass_budget`). The fix-up then restores the total; this
+    checks the solve *before* it did.
     """
     assert model.fixup.last, "no fix-up was recorded"
     for name, last in model.fixup.last.items():

@@ -5,8 +5,8 @@ import pytest
 
 import pdebact
 from pdebact.errors import DivergenceError, SceneError
-from pdebact.guard import Guard
-from pdebact.scene import seam_margin
+from pdebact.models.guard import Guard
+from pdebact.scene.schema import seam_margin
 
 SMALL = {
     "domain.Lx": 30.0, "domain.nx": 30, "domain.Ly": 16.0, "domain.ny": 16,

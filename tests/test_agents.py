@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 import pdebact
-from pdebact.agent_observables import bin_front_heights
+from pdebact.models.agent_observables import bin_front_heights
 from tests.helpers import assert_raw_conservation
 
 
@@ -210,15 +210,20 @@ def test_agent_run_writes_outputs_and_resumes_bit_for_bit(tmp_path):
 
 
 def test_mechanics_defaults_are_the_particles_defaults():
-    """One home for the numbers: the scene schema's mechanics defaults equal CellParams'."""
+    """One home for the numbers: the scene schema's mechanics and growth defaults (and d0)
+    equal CellParams' (which `particles` keeps for direct use)."""
     import particles
-    from pdebact.agents import MECHANICS_KEYS
-    from pdebact.effects import Mechanics
+    from pdebact.models.agents import MECHANICS_KEYS
+    from pdebact.scene.effects import AgentGrowth, Mechanics
+    from pdebact.scene.schema import AGENT_INITIAL
 
     p = particles.CellParams()
     assert set(MECHANICS_KEYS) == set(Mechanics.params)
     for k in MECHANICS_KEYS:
         assert Mechanics.params[k].default == getattr(p, k), k
+    for k in ("phi", "l_max", "k_div", "kick"):
+        assert AgentGrowth.params[k].default == getattr(p, k), k
+    assert AGENT_INITIAL["d0"].default == p.d0
 
 
 def starved_strip():
@@ -287,7 +292,7 @@ def test_colony_statistics_at_the_default_tolerance_equal_the_tight_ones():
             rows.append((m.cells.n, m.covered_area(), float(np.std(y))))
         return np.array(rows, float)
 
-    default, tight = stats(pdebact.effects.Mechanics.params["tolerance"].default), stats(1e-5)
+    default, tight = stats(pdebact.scene.effects.Mechanics.params["tolerance"].default), stats(1e-5)
     assert default[:, 0].min() > 30  # the colonies did grow and divide
     for k in range(3):
         a, b = default[:, k], tight[:, k]

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 import pdebact
-from pdebact.continuum import choose_backend
+from pdebact.solvers.backends import choose_backend, choose_solver
 from tests.helpers import small_scene
 
 MODELS = {
@@ -90,3 +90,16 @@ def test_run_records_backend(tmp_path):
     pdebact.run(small_scene(_effects(False, True), n=8, t_end=0.5), out=tmp_path / "r")
     meta = json.loads((tmp_path / "r" / "run.json").read_text())
     assert meta["solver"]["backend"] == "spectral"
+
+
+def test_one_selection_rule_for_both_models():
+    """`choose_solver`: the continuum models' rule (LU for a mean-field pulled front, spectral
+    unless that needs FiPy's LU) and the agents' nutrient (no pulled tail: CG, spectral)."""
+    kw = {"tolerance": 1e-10, "dt": 0.05, "nx": 64}
+    assert choose_solver("auto", "auto", pulled=True, nonlinear=True, **kw) == ("fipy", "lu")
+    assert choose_solver("auto", "auto", pulled=True, sigma=0.05, nonlinear=True, **kw) == (
+        "spectral", "cg",
+    )  # fmt: skip
+    assert choose_solver("auto", "auto", pulled=True, **kw) == ("spectral", "lu")
+    assert choose_solver("auto", "auto", pulled=False) == ("spectral", "cg")
+    assert choose_solver("fipy", "lu", pulled=False) == ("fipy", "lu")

@@ -4,7 +4,7 @@ import math
 
 import pytest
 
-from pdebact.bench import continuum_scene, time_continuum
+from pdebact.runs.bench import continuum_scene, time_continuum
 
 
 @pytest.mark.parametrize("backend", ["spectral", "fipy"])
@@ -23,7 +23,7 @@ def test_bench_scene_has_the_paper_parameters():
 
 
 def test_interleaved_rows_and_ratio(tmp_path):
-    from pdebact.bench import bench, time_interleaved
+    from pdebact.runs.bench import bench, time_interleaved
 
     rows = time_interleaved("sNB", 16, ("spectral", "fipy"), steps=2)
     assert [r["backend"] for r in rows] == ["spectral", "fipy"]

@@ -4,8 +4,9 @@ import numpy as np
 import pytest
 
 import pdebact
-import pdebact.continuum as continuum
-from pdebact.terms import Consumption, Diffusion, Transfer
+import pdebact.models.continuum as continuum
+from pdebact.scene.terms import Consumption, Diffusion, Transfer
+from pdebact.solvers.backends import choose_linear_method
 from tests.helpers import small_scene
 
 FULL = {
@@ -103,7 +104,7 @@ def test_diffusion_only_is_a_pure_heat_equation_step(backend, boundary):
 
 
 def test_auto_linear_method():
-    assert continuum.choose_linear_method("auto", 1e-10, None, 0.05) == "lu"
-    assert continuum.choose_linear_method("auto", 1e-10, 0.05, 0.05) == "cg"
-    assert continuum.choose_linear_method("auto", 1e-10, 1e-6, 0.05) == "lu"
-    assert continuum.choose_linear_method("cg", 1e-10, None, 0.05) == "cg"
+    assert choose_linear_method("auto", 1e-10, None, 0.05) == "lu"
+    assert choose_linear_method("auto", 1e-10, 0.05, 0.05) == "cg"
+    assert choose_linear_method("auto", 1e-10, 1e-6, 0.05) == "lu"
+    assert choose_linear_method("cg", 1e-10, None, 0.05) == "cg"

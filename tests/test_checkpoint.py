@@ -11,8 +11,8 @@ import numpy as np
 import pytest
 
 import pdebact
-from pdebact.runner import output_times
-from pdebact.stepping import steps_in
+from pdebact.models.stepping import steps_in
+from pdebact.runs.runner import output_times
 from tests.helpers import small_scene
 
 EFFECTS = {

@@ -98,7 +98,7 @@ def test_mean_field_nbnl_on_a_2d_plate_runs_on_fipy_at_the_pulled_speed():
     """The one configuration where ``solver.backend = "auto"`` picks FiPy (LU): mean-field NBNL
     with nx > 1. A front bent along x (so the x part of the operator works) flattens and moves
     at v* = 2 C0 √(γ D_B) less Bramson's lag, as the strip does."""
-    from pdebact.observables import bacteria_fraction, front_position
+    from pdebact.models.observables import bacteria_fraction, front_position
 
     C0, D_B, dx, dt, t_end, Ly = 2.0, 1.0, 0.25, 0.025, 12.0, 70.0
     scene = strip_scene(D_B=D_B, C0=C0, dx=dx, dt=dt, t_end=t_end, Ly=Ly, nonlinear=True,

@@ -1,4 +1,4 @@
-"""`pdebact.kernels`: every numba kernel against a plain-numpy (or plain-Python) reference.
+"""`pdebact.solvers.kernels`: every numba kernel against a plain-numpy (or plain-Python) reference.
 
 Elementwise results must be the same numbers (the kernels use the same operations, no fast-math);
 reductions may differ in summation order only (rtol 1e-13).
@@ -13,7 +13,8 @@ import pytest
 from numba import njit
 from numpy.testing import assert_allclose, assert_array_equal
 
-from pdebact import kernels as K
+from pdebact.noise import kernels as NK
+from pdebact.solvers import kernels as K
 
 # ---------------------------------------------------------------------------------------- sums
 
@@ -329,7 +330,7 @@ def python_demographic(rb, cc, s2dt, rng):
         x = min(b, c) / rho
         lam = 2.0 / s
         m = lam * x
-        if m < K.SMALL_MEAN:
+        if m < NK.SMALL_MEAN:
             if gap is None:
                 gap = rng.standard_exponential()
             n, rem = 0, m
@@ -363,7 +364,7 @@ def test_demographic_kernel_equals_python_reference():
         a, b = np.random.default_rng(8), np.random.default_rng(8)
         want_rb, want_c = python_demographic(rb, cc, s2dt, a)
         got_rb, got_c = rb.copy(), cc.copy()
-        active = K.demographic(got_rb, got_c, s2dt, b)
+        active = NK.demographic(got_rb, got_c, s2dt, b)
         assert active == np.count_nonzero((rb > 0) & (cc > 0) & (s2dt > 0))
         assert_array_equal(got_rb, want_rb)
         assert_array_equal(got_c, want_c)
@@ -377,7 +378,7 @@ def test_demographic_kernel_equals_python_reference():
 @njit
 def _poisson_many(rng, lam, out):
     for i in range(lam.size):
-        out[i] = K.poisson_ptrs(rng, lam[i])
+        out[i] = NK.poisson_ptrs(rng, lam[i])
 
 
 @njit

@@ -16,9 +16,9 @@ import numpy as np
 import pytest
 from scipy import stats
 
-from pdebact import keyed_noise as kn
-from pdebact import noise
-from pdebact.mpi import global_ids, partition
+from pdebact.noise import keyed as kn
+from pdebact.noise import stream as noise
+from tests.mpi_prototype import global_ids, partition
 
 P_MIN = 1e-3  # goodness-of-fit threshold, see the module docstring
 Z = 5.0  # moment tolerance in standard errors
@@ -254,7 +254,7 @@ def test_poisson_gamma_fused_equals_composition():
 
 
 # ----------------------------------------------------------------------------------------------
-# Dornic step: moments (same law as pdebact.noise.dornic)
+# Dornic step: moments (same law as pdebact.noise.stream.dornic)
 
 
 @pytest.mark.parametrize("a", [0.0, 0.8, -1.5])

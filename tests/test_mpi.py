@@ -2,7 +2,7 @@
 
 Always: an in-process fake communicator (one thread per rank, mpi4py's lower-case semantics,
 objects copied through pickle as MPI would). When mpi4py and a matching ``mpiexec`` are
-installed: a real ``mpiexec -n 2`` run of ``python -m pdebact.mpi_check`` compared with P = 1
+installed: a real ``mpiexec -n 2`` run of ``python tests/mpi_prototype.py`` compared with P = 1
 (its FiPy/PETSc variant is in test_mpi_run.py).
 """
 
@@ -21,9 +21,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from pdebact import mpi
-from pdebact.keyed_noise import keyed_demographic_step
-from pdebact.mpi_check import fipy_check, initial_fields, run_check, serial_reference
+from pdebact.noise.keyed import keyed_demographic_step
+from tests import mpi_prototype as mpi
+from tests.mpi_prototype import fipy_check, initial_fields, run_check, serial_reference
+
+PROTOTYPE = Path(__file__).with_name("mpi_prototype.py")
 
 
 def bits(a):
@@ -298,7 +300,7 @@ def test_serial_comm_and_world_without_mpi4py(monkeypatch):
 
 
 def test_mpi_check_main_writes_npz(tmp_path, monkeypatch):
-    import pdebact.mpi_check as mc
+    from tests import mpi_prototype as mc
 
     monkeypatch.setattr(mc, "world", mpi.SerialComm)
     out = tmp_path / "r.npz"
@@ -312,7 +314,7 @@ def test_mpi_check_main_writes_npz(tmp_path, monkeypatch):
 
 def test_importing_pdebact_does_not_import_mpi4py():
     code = (
-        "import sys, pdebact, pdebact.mpi, pdebact.mpi_check, pdebact.keyed_noise\n"
+        "import sys, pdebact, pdebact.parallel.comm, pdebact.noise.keyed, pdebact.runs.runner\n"
         "assert 'mpi4py' not in sys.modules, 'mpi4py imported'\n"
     )
     subprocess.run([sys.executable, "-c", code], check=True, timeout=120)
@@ -362,7 +364,7 @@ def _working_mpiexec() -> tuple[str, dict[str, str]]:
 
 
 def _mpi_check(mpiexec, env, nprocs, out, *args):
-    cmd = [mpiexec, "-n", str(nprocs), sys.executable, "-m", "pdebact.mpi_check", *args]
+    cmd = [mpiexec, "-n", str(nprocs), sys.executable, str(PROTOTYPE), *args]
     subprocess.run([*cmd, "--out", str(out)], check=True, timeout=300, env=env, cwd=out.parent)
     with np.load(out) as f:
         assert int(f["nprocs"]) == nprocs

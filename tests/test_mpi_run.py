@@ -1,7 +1,7 @@
 """A continuum run split over MPI ranks (``solver.backend = "petsc"``) and the keyed noise.
 
 Everywhere: the refusals (one line, before any work), ``--solver petsc``, the keyed noise of a
-serial run, and the rank bookkeeping of `pdebact.continuum.RankBlock` on in-process fake
+serial run, and the rank bookkeeping of `pdebact.models.continuum.RankBlock` on in-process fake
 ranks. Where FiPy's PETSc suite and a matching ``mpiexec`` exist (``PDEBACT_PETSC_PYTHON`` names
 a Python that has petsc4py, or this Python has it; `.ci/run` builds one from Debian's
 packages): real ``mpiexec -n 1`` and ``-n 2`` runs of ``pdebact run --solver petsc``, against
@@ -23,10 +23,11 @@ import numpy as np
 import pytest
 
 import pdebact
-from pdebact import mpi
-from pdebact.continuum import RankBlock, WholeGrid
 from pdebact.errors import SceneError
+from pdebact.models.continuum import RankBlock, WholeGrid
+from pdebact.parallel import comm as mpi
 from tests.helpers import small_scene
+from tests.mpi_prototype import partition
 from tests.test_mpi import bits, run_ranks
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -169,7 +170,7 @@ def test_keyed_noise_checkpoint_restores_bit_for_bit():
 def _slabs(ny, nx, nprocs):
     """FiPy's Grid2D split: owned rows per rank, plus up to two ghost rows on each side."""
     out = []
-    for part in mpi.partition(ny, nx, nprocs, scheme="fipy"):
+    for part in partition(ny, nx, nprocs, scheme="fipy"):
         lo, hi = max(part.start - 2, 0), min(part.stop + 2, ny)
         gids = np.arange(lo * nx, hi * nx, dtype=np.int64)
         owned = slice((part.start - lo) * nx, (part.stop - lo) * nx)
@@ -385,7 +386,7 @@ def test_partitioned_mean_field_lu_run(tmp_path, petsc):
 
 @pytest.mark.slow
 def test_mpi_check_fipy_petsc_two_ranks_agree(tmp_path, petsc):
-    """`python -m pdebact.mpi_check --fipy`: a FiPy PETSc solve + keyed noise on 2 ranks equals
+    """`python tests/mpi_prototype.py --fipy`: a FiPy PETSc solve + keyed noise on 2 ranks equals
     1 rank to the solver tolerance (1e-14)."""
     python, mpiexec, env = petsc
     env = {**env, "FIPY_SOLVERS": "petsc"}
@@ -393,7 +394,14 @@ def test_mpi_check_fipy_petsc_two_ranks_agree(tmp_path, petsc):
     for nprocs in (1, 2):
         out = tmp_path / f"f{nprocs}.npz"
         args = ["--fipy", "--ny", "21", "--nx", "13", "--steps", "4", "--seed", "5"]
-        cmd = [mpiexec, "-n", str(nprocs), python, "-m", "pdebact.mpi_check", *args]
+        cmd = [
+            mpiexec,
+            "-n",
+            str(nprocs),
+            python,
+            str(Path(__file__).with_name("mpi_prototype.py")),
+            *args,
+        ]
         cmd += ["--out", str(out)]
         subprocess.run(cmd, check=True, timeout=300, env=env, cwd=tmp_path)
         with np.load(out) as f:

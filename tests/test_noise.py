@@ -1,4 +1,4 @@
-"""Tests of pdebact.noise: the exact Dornic step, the demographic noise step, noise scaling.
+"""Tests of pdebact.noise.stream: the exact Dornic step, the demographic noise step, noise scaling.
 
 Statistical tolerances are 5 standard errors of the estimator, with the standard error computed
 from the theory (the compound Poisson-Gamma law of the step), never tuned to the data. Seeds are
@@ -19,7 +19,7 @@ from numpy.testing import assert_allclose, assert_array_equal
 from scipy import stats
 from scipy.special import gammainc
 
-from pdebact.noise import as_generator, demographic_step, dornic, noise_sigma
+from pdebact.noise.stream import as_generator, demographic_step, dornic, noise_sigma
 from tests.test_kernels import python_demographic
 
 N_SAMPLES = 1_000_000

@@ -81,7 +81,8 @@ def test_package_caches_are_source_keyed(tmp_path):
     changes with any kernel module of the folder; importing deletes no cache file (several
     workers importing at once cannot remove each other's files)."""
     from particles import _cache, geometry
-    from pdebact import kernels, keyed_noise
+    from pdebact.noise import kernels
+    from pdebact.noise import keyed as keyed_noise
 
     for disp in (keyed_noise._demographic_kernel, kernels.put_minority, geometry.closest_offset):
         assert isinstance(disp._cache._impl.locator, _cache.SourceKeyedLocator)
@@ -89,9 +90,9 @@ def test_package_caches_are_source_keyed(tmp_path):
     before = _cache.package_digest(pkg)
     _callee(pkg, 3)
     assert _cache.package_digest(pkg) != before
-    cache_dir = ROOT / "pdebact" / "__pycache__"
+    cache_dir = ROOT / "pdebact" / "noise" / "__pycache__"
     files = sorted(p.name for p in cache_dir.glob("*.nb[ic]"))
     env = {**os.environ, "PYTHONPATH": str(ROOT)}
-    subprocess.run([sys.executable, "-c", "import pdebact.keyed_noise"], env=env, check=True)
+    subprocess.run([sys.executable, "-c", "import pdebact.noise.keyed"], env=env, check=True)
     after = {p.name for p in cache_dir.glob("*.nb[ic]")}
     assert set(files) <= after

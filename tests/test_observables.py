@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from pdebact.observables import bacteria_fraction, front_heights, front_position, roughness
+from pdebact.models.observables import bacteria_fraction, front_heights, front_position, roughness
 
 
 def test_fraction_is_zero_where_total_is_zero():

@@ -9,7 +9,7 @@ import pytest
 
 import pdebact
 from pdebact import theory
-from pdebact.pictures import (
+from pdebact.io.pictures import (
     ROUGHNESS_ROUNDOFF,
     Curve,
     bramson_speed_samples,

@@ -50,7 +50,7 @@ def test_ci_runs_the_readme_lines_verbatim_in_order():
 
 
 def test_readme_scene_names_exist():
-    from pdebact.scene import builtin_scenes
+    from pdebact.scene.schema import builtin_scenes
 
     for line in quick_start_lines():
         m = re.search(r"pdebact run (\S+)", line)

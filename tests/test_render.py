@@ -15,7 +15,7 @@ def test_render_continuum_frames_and_gif(tmp_path):
     sc = small_scene({"growth": {"gamma": 1.0}, "bacteria_diffusion": {"D_B": 1e-3}}, n=10,
                      t_end=1.0, **{"output.vtk": True})  # fmt: skip
     r = pdebact.run(sc, out=tmp_path / "c")
-    from pdebact.render import render
+    from pdebact.runs.render import render
 
     files = render(tmp_path / "c", fmt="gif")
     pngs = [f for f in files if f.suffix == ".png"]
@@ -36,6 +36,6 @@ def test_render_agents_and_refusals(tmp_path):
     sc = small_scene({"growth": {"gamma": 1.0}}, n=6, t_end=0.5)
     pdebact.run(sc, out=tmp_path / "novtk")
     with pytest.raises(pdebact.SceneError, match="output.vtk=true"):
-        from pdebact.render import render
+        from pdebact.runs.render import render
 
         render(tmp_path / "novtk")

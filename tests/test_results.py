@@ -9,8 +9,8 @@ import pytest
 import pdebact
 from pdebact import cli
 from pdebact.errors import SceneError
-from pdebact.observables import bacteria_fraction
-from pdebact.runner import output_times
+from pdebact.models.observables import bacteria_fraction
+from pdebact.runs.runner import output_times
 
 FRONT = [
     "scene.t_end=3", "domain.Ly=4", "domain.ny=40", "output.every=0.5", "output.png=false",
@@ -139,7 +139,7 @@ def front_sweep(tmp_path_factory):
 
 
 def test_open_sweep_reads_members_summary_and_asymptotic(front_sweep):
-    from pdebact.sweep import aggregate, asymptotic_speed
+    from pdebact.runs.sweep import aggregate, asymptotic_speed
 
     sw = pdebact.open_sweep(front_sweep)
     assert sw.vary == {"initial.C0": [0.5, 1]} and sw.ensemble == 2

@@ -10,7 +10,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 import pdebact
-import pdebact.continuum as continuum
+import pdebact.models.continuum as continuum
 from pdebact import theory
 from tests.helpers import small_scene
 from tests.test_agents import agent_scene

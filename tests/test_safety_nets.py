@@ -22,9 +22,10 @@ import numpy as np
 import pytest
 
 import pdebact
-from pdebact import cli, continuum
+from pdebact import cli
 from pdebact.errors import DivergenceError, SolverError
-from pdebact.spectral import SpectralEquation
+from pdebact.models import continuum
+from pdebact.solvers.spectral import SpectralEquation
 from tests.helpers import assert_raw_conservation, small_scene
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -262,7 +263,7 @@ def test_sigkill_between_checkpoint_write_and_rename(tmp_path):
 
 
 def test_every_file_a_resume_needs_is_fsynced(tmp_path, monkeypatch):
-    from pdebact import writers
+    from pdebact.io import writers
 
     synced: list[str] = []
     real = os.fsync
@@ -283,7 +284,8 @@ def test_every_file_a_resume_needs_is_fsynced(tmp_path, monkeypatch):
 
 
 def test_csv_is_closed_when_the_first_sample_fails(tmp_path, monkeypatch):
-    from pdebact import runner, writers
+    from pdebact.io import writers
+    from pdebact.runs import runner
 
     closed = []
     real_close = writers.CsvWriter.close

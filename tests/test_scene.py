@@ -7,7 +7,13 @@ import sys
 import pytest
 
 import pdebact
-from pdebact.scene import builtin_scenes, dumps_toml, load_scene, parse_override, scene_from_dict
+from pdebact.scene.schema import (
+    builtin_scenes,
+    dumps_toml,
+    load_scene,
+    parse_override,
+    scene_from_dict,
+)
 
 BASE = {
     "scene": {"kind": "continuum", "t_end": 10.0, "dt": 0.05, "seed": 1},
@@ -177,7 +183,7 @@ BIG = {"domain.nx": 4096, "domain.ny": 4096}
 @pytest.fixture
 def eight_gib(monkeypatch):
     """A machine with 8 GiB available."""
-    import pdebact.scene as scene_module
+    import pdebact.scene.schema as scene_module
 
     monkeypatch.setattr(scene_module, "_memory_available", lambda: 8 * 2**30)
 
@@ -211,7 +217,7 @@ def test_spectral_bytes_per_cell_cover_what_is_measured(nonlinear, time_order):
     import gc
     import tracemalloc
 
-    from pdebact.backends import bytes_per_cell
+    from pdebact.solvers.backends import bytes_per_cell
 
     n = 256
     over = {"domain.nx": n, "domain.ny": n, "solver.backend": "spectral", "output.png": False}

@@ -1,4 +1,5 @@
-"""`pdebact.spectral`: one step equals one FiPy step (LU reference), exactness, mass, PCG."""
+"""`pdebact.solvers.spectral`: one step equals one FiPy step (LU reference), exactness, mass,
+PCG."""
 
 from __future__ import annotations
 
@@ -8,8 +9,8 @@ import warnings
 import numpy as np
 import pytest
 
-from pdebact import fvm
-from pdebact.spectral import ConstantSolver, SpectralEquation
+from pdebact.solvers import fvm
+from pdebact.solvers.spectral import ConstantSolver, SpectralEquation
 
 with warnings.catch_warnings():
     warnings.filterwarnings("ignore", category=DeprecationWarning)
@@ -582,8 +583,8 @@ def test_nutrient_iterations_in_an_snb_run():
     """The benchmark's sNB scene at 128² (paper parameters, D dt/dx² = 12.5, tolerance 1e-10):
     the row-mean preconditioner takes 3 PCG iterations per nutrient solve (one k̄ for the whole
     grid: 5)."""
-    from pdebact.bench import continuum_scene
-    from pdebact.builder import build
+    from pdebact.models.builder import build
+    from pdebact.runs.bench import continuum_scene
 
     its = {}
     for rows in (True, False):

@@ -18,8 +18,9 @@ import numpy as np
 import pytest
 
 import pdebact
-from pdebact.continuum import ContinuumModel
-from pdebact.sweep import (
+from pdebact.io.writers import read_csv
+from pdebact.models.continuum import ContinuumModel
+from pdebact.runs.sweep import (
     add_parser,
     aggregate,
     asymptotic_speed,
@@ -29,7 +30,6 @@ from pdebact.sweep import (
     plan,
     sweep,
 )
-from pdebact.writers import read_csv
 
 BASE = {
     "scene": {"kind": "continuum", "t_end": 1.0, "dt": 0.05, "seed": 7},

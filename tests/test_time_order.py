@@ -2,7 +2,7 @@
 positivity, and the refusal of what it cannot do.
 
 The step is a Strang splitting (reaction over dt/2, exact; diffusion over dt by the L-stable
-SDIRK2; reaction over dt/2); see `pdebact.continuum`.
+SDIRK2; reaction over dt/2); see `pdebact.models.continuum`.
 """
 
 from __future__ import annotations

@@ -1,4 +1,4 @@
-"""VTK time series (pdebact.vtk): round trips through meshio and pyvista, resume, atomicity."""
+"""VTK time series (pdebact.io.vtk): round trips through meshio and pyvista, resume, atomicity."""
 
 from __future__ import annotations
 
@@ -20,8 +20,8 @@ with warnings.catch_warnings():
     import fipy
     from fipy.meshes.mesh2D import Mesh2D
 
-from pdebact import vtk as pvtk  # noqa: E402
-from pdebact.vtk import CAP_POINTS, CellSeries, FieldSeries, mesh_geometry, read_pvd  # noqa: E402
+from pdebact.io import vtk as pvtk  # noqa: E402
+from pdebact.io.vtk import CAP_POINTS, CellSeries, FieldSeries, mesh_geometry, read_pvd  # noqa: E402
 
 FIELDS = ("rho_B", "c", "rho", "u")
 TIMES = (0.0, 0.1, 0.1 + 0.2)  # 0.30000000000000004: needs repr precision in the .pvd

@@ -1,5 +1,5 @@
-"""The co-moving window (`pdebact.window`): bookkeeping, scene refusals, and the same front as
-on the whole plate."""
+"""The co-moving window (`pdebact.models.window`): bookkeeping, scene refusals, and the same front
+as on the whole plate."""
 
 import signal
 
@@ -8,7 +8,7 @@ import pytest
 
 import pdebact
 from pdebact.errors import DivergenceError, SceneError
-from pdebact.window import Window
+from pdebact.models.window import Window
 from tests.test_checkpoint import _cli, _wait_rows
 
 # a front with a short nutrient layer (D/v* = 0.22, √(D t) = 0.8 at t = 60), so that a window of
@@ -116,7 +116,7 @@ def test_window_defaults_follow_the_scene():
 def test_a_shift_of_colonised_rows_changes_no_lab_observable():
     """Rows with u = 1 exactly (c = 0) retire without changing front position, roughness or the
     lab-frame mass (less the far-field rows added), to round-off."""
-    from pdebact.observables import ContinuumSampler
+    from pdebact.models.observables import ContinuumSampler
 
     _, win = _pair(noise=True)
     m = pdebact.build(win)
@@ -144,8 +144,8 @@ def test_a_frozen_fjord_retires_and_keeps_its_depth():
     """An exhausted fjord (ρ_B = c = 0, as sNBNL fingers leave behind) does not pin the window:
     rows up to the lowest active cell retire, the fjord counts as empty in the front position,
     and its column keeps its lab height (the top of its highest colonised cell) in σ_h."""
-    from pdebact.observables import ContinuumSampler
-    from pdebact.window import EXHAUSTED
+    from pdebact.models.observables import ContinuumSampler
+    from pdebact.models.window import EXHAUSTED
 
     _, win = _pair(noise=True)
     m = pdebact.build(win)

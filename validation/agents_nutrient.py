@@ -155,7 +155,7 @@ def colony_panel(ax, member: Path, scene_Lx: float, scene_Ly: float, title: str)
     """The final colony of a member folder: capsules over the nutrient (as `pdebact render`)."""
     from matplotlib.collections import PolyCollection
 
-    from pdebact.pictures import capsule_outlines
+    from pdebact.io.pictures import capsule_outlines
 
     with open(member / "final_cells.csv") as fh:
         cells = np.array([[float(v) for v in r.values()] for r in csv.DictReader(fh)])

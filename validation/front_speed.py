@@ -48,7 +48,8 @@ def mean_field(C0s, nonlinear: bool, quick: bool) -> list[dict]:
 
 def plate_mean_field_speed(C0: float, nonlinear: bool, L: float, n: int, t_end: float) -> float:
     """The mean-field front of the same plate (noise off): planar, so one column of it (same
-    dy, dt, initial condition) is the whole plate's front, solved directly (`pdebact.spectral`)."""
+    dy, dt, initial condition) is the whole plate's front, solved directly
+    (`pdebact.solvers.spectral`)."""
     data = paper_scene(C0, nonlinear, L, n, t_end, seed=0).to_dict()
     del data["effects"]["noise"]
     data["domain"].update(Lx=L / n, nx=1)

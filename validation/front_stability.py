@@ -15,7 +15,7 @@ on a plate half a wavelength wide (no-flux sides: the mode :math:`\cos(kx)`, k =
 starting from the paper's tanh profile with its position modulated,
 :math:`b(x) = b_0 + A_0\cos(kx)`, :math:`A_0 = 0.01\lambda` (:math:`kA_0 = 0.06`, linear), and
 records the mode's amplitude :math:`A(t)`, the projection of the front heights h(x)
-(`pdebact.observables.front_heights`) on :math:`\cos(kx)`. The growth rate ω is the slope of
+(`pdebact.models.observables.front_heights`) on :math:`\cos(kx)`. The growth rate ω is the slope of
 ln|A| over the second half of the run; a stable pulled front relaxes a long wave like
 :math:`e^{-D_B k^2 t}` (its transverse diffusion), an unstable one grows.
 
@@ -48,7 +48,7 @@ DT = 0.1
 def scene(wavelength: float, dx: float = 0.01, t_end: float = T_END):
     """The mean-field NB scene of one wavelength (plate λ/2 wide, co-moving window)."""
     import pdebact
-    from pdebact.scene import window_defaults
+    from pdebact.scene.schema import window_defaults
 
     effects = {
         "nutrient_diffusion": {"D": PAPER["D"]},
@@ -79,7 +79,7 @@ def amplitude(h: np.ndarray, x: np.ndarray, k: float) -> float:
 def run_one(wavelength: float, dx: float = 0.01, t_end: float = T_END) -> dict[str, np.ndarray]:
     """Run one wavelength; the mode amplitude and the mean front height at every output time."""
     import pdebact
-    from pdebact import observables as obs
+    from pdebact.models import observables as obs
 
     sc = scene(wavelength, dx, t_end)
     model = pdebact.build(sc)

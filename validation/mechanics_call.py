@@ -27,8 +27,8 @@ from pathlib import Path
 import numpy as np
 
 import particles
-from pdebact.builder import build
-from pdebact.scene import scene_from_dict
+from pdebact.models.builder import build
+from pdebact.scene.schema import scene_from_dict
 
 #: tolerances timed by default (fractions of d0 per step); the last is the reference
 TOLERANCES = (1e-3, 2.5e-4, 1e-4, 1e-6)

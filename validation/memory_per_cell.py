@@ -1,4 +1,4 @@
-"""Resident bytes per grid cell of each continuum backend and model (`pdebact.backends`).
+"""Resident bytes per grid cell of each continuum backend and model (`pdebact.solvers.backends`).
 
 Each case runs in a fresh process: the growth of the peak resident set (``ru_maxrss``) over
 `pdebact.build` and three steps of an n² plate, divided by n² (numba compiled beforehand on an

@@ -14,7 +14,7 @@ height, the CSV's ``front_position``) has grown by ``growth·L``, its highest po
 or t reaches ``t_max``. Per panel, over an ensemble of seeds (mean ± standard error):
 
 - ``roughness``: σ_h, the standard deviation over x of the front height h(x) (topmost u = ½
-  crossing per column, `pdebact.observables.front_heights`);
+  crossing per column, `pdebact.models.observables.front_heights`);
 - ``perimeter_ratio``: length of the u = ½ contour (marching squares, sub-cell) over the width it
   spans, 1 for a flat front; jagged fronts, fingers and islands raise it;
 - ``front_width``: mean over x of h(u = 0.1) − h(u = 0.9), the width of the transition region;
@@ -35,8 +35,8 @@ import os
 import numpy as np
 
 import pdebact
-from pdebact import observables as obs
 from pdebact import theory
+from pdebact.models import observables as obs
 
 from .common import PAPER, out_dir, paper_scene, parser, write_csv
 

@@ -2,7 +2,7 @@ r"""sNB front speed against C0 at the paper's grid, with the two controls that e
 
 Three series at the paper's parameters (D_B = 5e-4, γ = 1, μ = 0.05, lattice noise), on a plate
 L_x = 5 wide at the paper's dx = 0.01 (its L = 32, N = 3200 grid spacing), each member in a
-co-moving window (`pdebact.window`) so that the front never meets a wall:
+co-moving window (`pdebact.models.window`) so that the front never meets a wall:
 
 - ``snb``: the paper's sNB, D = 0.1;
 - ``nb``: the same scheme without noise (mean field), D = 0.1: how fast the front gets out of
@@ -18,7 +18,7 @@ layer (a noisy front runs at ≈ 0.4 v*, so its layer is longer than the mean fi
 
 Members are ordinary run folders under ``--runs`` (checkpointed: running the command again
 resumes what was interrupted and skips what is finished); the member seeds are those of
-``pdebact sweep`` (`pdebact.sweep.member_seeds`). ``--collect`` copies each finished member's
+``pdebact sweep`` (`pdebact.runs.sweep.member_seeds`). ``--collect`` copies each finished member's
 ``observables.csv`` into ``validation/data/snb_speed/`` (the committed data), and the analysis
 (``table``) reads only those files, so that ``tests/test_snb_speed_data.py`` can recompute the
 committed table.
@@ -66,7 +66,7 @@ def rough_room(C0: float) -> float:
 def nl_rough_room(C0: float) -> float:
     """The same for sNBNL, whose fingers lengthen all the time (span ∝ t), leaving slowly
     growing fjords behind (c ≈ 1.5% of C0 at their bottoms: not exhausted, so they hold the
-    window, `pdebact.window`): 6 (measured spans at γC0·t ≈ 240: 2.3 at C0 = 6, more than 2.5
+    window, `pdebact.models.window`): 6 (measured spans at γC0·t ≈ 240: 2.3 at C0 = 6, more than 2.5
     at C0 = 4)."""
     return max(rough_room(C0), 6.0)
 
@@ -81,7 +81,7 @@ class Series(NamedTuple):
     seeds: int  # members per C0 in the first pass
     dx: float = DX
     Lx: float = LX
-    scaling: str = "lattice"  # noise convention (`pdebact.noise`)
+    scaling: str = "lattice"  # noise convention (`pdebact.noise.stream`)
     grow: bool = True  # whether ``--seeds N`` grows it to N members
     D_B: float = PAPER["D_B"]
 
@@ -115,7 +115,7 @@ def member_scene(series: str, C0: float, seed: int, dx: float | None = None,
     """The scene of one member (see the module docstring)."""
     import pdebact
     from pdebact import theory
-    from pdebact.scene import window_defaults
+    from pdebact.scene.schema import window_defaults
 
     sr = SERIES[series]
     noise, D, nonlinear = sr.noise, sr.D, sr.nonlinear
@@ -150,7 +150,7 @@ def member_scene(series: str, C0: float, seed: int, dx: float | None = None,
 def members(seeds: int | None = None, series_names=None) -> list[tuple[str, float, int, int]]:
     """(series, C0, ensemble index, seed) of every member (of ``series_names``, default all),
     cheapest first within a pass."""
-    from pdebact.sweep import member_seeds
+    from pdebact.runs.sweep import member_seeds
 
     out = []
     for series, sr in SERIES.items():
@@ -409,7 +409,7 @@ def snapshots(runs: Path, data: Path = DATA, pixel: float = 0.02) -> int:
     below the lowest to half a unit above the highest front height, block-averaged to cells of
     about ``pixel`` and stored as 8-bit fractions (the picture is drawn from this file)."""
     import pdebact
-    from pdebact import observables as obs
+    from pdebact.models import observables as obs
 
     arrays = {}
     for panels in SNAPSHOT_ROWS.values():
