@@ -146,9 +146,9 @@ def _cmd_run(args: argparse.Namespace) -> int:
     if out is None:
         out = Path("runs") / f"{scene.name}-{time.strftime('%Y%m%d-%H%M%S')}"
         if scene.solver.backend == "petsc":  # one folder for all ranks: rank 0's clock
-            from .parallel.comm import world
+            from .parallel.ranks import ranks_for
 
-            out = world().bcast(out, root=0)
+            out = ranks_for("petsc").share(out)
     progress = False if args.no_progress else None
     _summary(run(scene, out=out, progress=progress, overwrite=args.overwrite))
     return 0
@@ -166,33 +166,20 @@ def _cmd_resume(args: argparse.Namespace) -> int:
     return 0
 
 
-def _mpi_world_size() -> int:
-    """The size of MPI's world if this process has started MPI (mpi4py imported), else 1."""
-    mod = sys.modules.get("mpi4py.MPI")
-    if mod is None or not mod.Is_initialized() or mod.Is_finalized():
-        return 1
-    return mod.COMM_WORLD.Get_size()
-
-
 def _fail(code: int, message: str | None, exc: BaseException | None = None) -> int:
     """Report a failure and return its exit status. In a job of several MPI ranks, an error
     that every rank has (raised collectively, see `pdebact.runs.runner`) is printed by rank 0 only
     and ends every rank normally; any other ends the whole job with MPI_Abort, so that no rank
     is left waiting in a collective for one that has gone."""
-    size = _mpi_world_size()
-    collective = getattr(exc, "collective", False)
-    if size > 1 and collective:
-        from mpi4py import MPI
+    from .parallel.ranks import abort_job, job_rank, job_size
 
-        if MPI.COMM_WORLD.Get_rank() != 0:
-            return code
+    collective = getattr(exc, "collective", False)
+    if job_size() > 1 and collective and job_rank() != 0:
+        return code
     if message is not None:
         print(message, file=sys.stderr)
-    if size > 1 and not collective:
-        from mpi4py import MPI
-
-        sys.stderr.flush()
-        MPI.COMM_WORLD.Abort(code)
+    if not collective:
+        abort_job(code)  # only in a job of several ranks
     return code
 
 
@@ -202,7 +189,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         return _main(args)
     except Exception as exc:
-        if _mpi_world_size() == 1:
+        from .parallel.ranks import job_size
+
+        if job_size() == 1:
             raise
         import traceback
 

@@ -110,6 +110,9 @@ class FakeComm:
         self.send(sendobj, dest, sendtag)
         return self.recv(source, recvtag)
 
+    def Barrier(self):  # noqa: N802 - mpi4py's spelling
+        self.w.barrier.wait()
+
 
 def run_ranks(nprocs: int, fn):
     """Run ``fn(comm)`` on ``nprocs`` fake ranks in threads; the list of results by rank."""

@@ -417,8 +417,9 @@ class AgentModel:
         return self.box.Lx, self.box.Ly
 
 
-def build_agents(scene: Scene, effects: list) -> AgentModel:
-    """Assemble an agent model from the scene's effect objects."""
+def build_agents(scene: Scene, effects: list, ranks=None) -> AgentModel:
+    """Assemble an agent model from the scene's effect objects (agents run in one process;
+    ``ranks`` is not used)."""
     spec = AgentSpec()
     for effect in effects:
         effect.contribute(spec)

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from typing import Any
 
+from ..parallel.ranks import Ranks
 from ..scene.effects import Effect, effects_for
 from ..scene.schema import Scene
 
@@ -17,7 +18,7 @@ def make_effects(scene: Scene) -> list[Effect]:
 
 
 #: the model kinds: scene kind -> (module of this package, its builder function). A new kind is
-#: a module here with a builder ``(scene, effects) -> model`` that provides what the run loop
+#: a module here with a builder ``(scene, effects, ranks) -> model`` that provides what the run loop
 #: reads (`pdebact.runs.runner`), its scene sections (`pdebact.scene.schema.KINDS`) and its
 #: effects (`pdebact.scene.effects`); nothing else changes.
 MODEL_KINDS = {
@@ -26,13 +27,16 @@ MODEL_KINDS = {
 }
 
 
-def build(scene: Scene) -> Any:
+def build(scene: Scene, ranks: Ranks | None = None) -> Any:
     """Assemble the model of a validated scene.
 
     Parameters
     ----------
     scene : Scene
         From `pdebact.load_scene`.
+    ranks : pdebact.parallel.ranks.Ranks, optional
+        The processes the model runs on (a partitioned model splits its grid over them);
+        default: those of the scene's backend (`pdebact.parallel.ranks.ranks_for`).
 
     Returns
     -------
@@ -49,4 +53,5 @@ def build(scene: Scene) -> Any:
         module, builder = MODEL_KINDS[scene.kind]
     except KeyError:  # pragma: no cover - the scene check knows the same kinds
         raise ValueError(f"no model builder for scene kind {scene.kind!r}") from None
-    return getattr(importlib.import_module(f".{module}", __package__), builder)(scene, effects)
+    make = getattr(importlib.import_module(f".{module}", __package__), builder)
+    return make(scene, effects, ranks)

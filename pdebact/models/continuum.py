@@ -105,7 +105,8 @@ import numpy as np
 
 from ..noise.keyed import keyed_demographic_step
 from ..noise.stream import demographic_step, noise_sigma
-from ..parallel.comm import SerialComm, world
+from ..parallel.comm import SerialComm
+from ..parallel.ranks import Ranks, ranks_for
 from ..scene.schema import Scene, window_sizes
 from ..scene.terms import Consumption, ContinuumSpec, Diffusion, Transfer
 from ..solvers import fvm, kernels
@@ -309,7 +310,7 @@ class ContinuumModel(ContinuumOutputs):
     The per-step order is in the module docstring.
     """
 
-    def __init__(self, scene: Scene, spec: ContinuumSpec) -> None:
+    def __init__(self, scene: Scene, spec: ContinuumSpec, ranks: Ranks | None = None) -> None:
         self.scene = scene
         self.spec = spec
         d = scene.domain
@@ -317,7 +318,11 @@ class ContinuumModel(ContinuumOutputs):
         self.grid = fvm.rectangle(
             d.Lx, d.Ly, d.nx, d.ny, periodic_x=d.boundary == "periodic-x", partitioned=partitioned
         )
-        self.block = RankBlock(world(), *fvm.local_block(self.grid)) if partitioned else WholeGrid()
+        if partitioned:
+            ranks = ranks if ranks is not None else ranks_for("petsc")
+            self.block = RankBlock(ranks.comm, *fvm.local_block(self.grid))
+        else:
+            self.block = WholeGrid()
         ini = scene.initial
         # the state: flat numpy arrays in FiPy order, of this process's cells (all of them unless
         # partitioned); FiPy variables exist on the FiPy path only
@@ -842,9 +847,10 @@ class FieldState(ContinuumOutputs):
         self.rho_b, self.c = rho_b, c
 
 
-def build_continuum(scene: Scene, effects: list) -> ContinuumModel:
-    """Assemble a continuum model from the scene's effect objects."""
+def build_continuum(scene: Scene, effects: list, ranks: Ranks | None = None) -> ContinuumModel:
+    """Assemble a continuum model from the scene's effect objects (on ``ranks``, split over them
+    when partitioned; default: the ranks of the scene's backend)."""
     spec = ContinuumSpec()
     for effect in effects:
         effect.contribute(spec)
-    return ContinuumModel(scene, spec)
+    return ContinuumModel(scene, spec, ranks)

@@ -43,6 +43,7 @@ import numpy as np
 from ..models.builder import build
 from ..errors import DivergenceError, SceneError, SolverError
 from ..models.guard import Guard
+from ..parallel.ranks import Ranks, ranks_for
 from ..io.pictures import save_run_plot
 from ..scene.schema import Scene, load_scene, scene_from_dict
 from ..models.stepping import steps_in
@@ -160,61 +161,34 @@ def _stop_on_signals():
             signal.signal(s, h)
 
 
-def _communicator(scene: Scene):
-    """MPI's world for a partitioned run (``solver.backend = "petsc"``), else one rank.
+def ranks_of(scene: Scene) -> Ranks:
+    """The processes of a run of ``scene`` (`pdebact.parallel.ranks.ranks_for`).
 
-    For ``"petsc"`` this also makes sure, before any folder is made, that FiPy's PETSc suite
-    can be had (`pdebact.solvers.suite.request`).
+    For ``solver.backend = "petsc"`` this also makes sure, before any folder is made, that
+    FiPy's PETSc suite can be had (`pdebact.solvers.suite.request`).
     """
-    from ..solvers import suite as solver_suite
-    from ..parallel.comm import SerialComm, world
+    if scene.solver.backend == "petsc":  # continuum scenes only (`pdebact.scene` checks)
+        from ..solvers import suite
 
-    if scene.solver.backend == "petsc":  # continuum scenes only (`pdebact.scene.schema` checks)
-        solver_suite.request("petsc")
-        return world()
-    return SerialComm()
-
-
-def _on_root(comm, fn):
-    """Run ``fn`` on rank 0 only; every rank returns its result or raises its error, so that
-    all ranks leave a collective section together. An error raised this way is marked
-    ``collective`` (every rank has it; `pdebact.cli` reports it once, without MPI_Abort)."""
-    result, error = None, None
-    if comm.rank == 0:
-        try:
-            result = fn()
-        except Exception as exc:  # noqa: BLE001 - handed to every rank, re-raised below
-            error = exc
-    if comm.size > 1:
-        if error is not None:
-            import pickle
-
-            try:
-                pickle.dumps(error)
-            except Exception:  # noqa: BLE001 - an error that does not pickle: its message
-                error = RuntimeError(f"{type(error).__name__}: {error}")
-        result, error = comm.bcast((result, error), root=0)
-    if error is not None:
-        error.collective = True
-        raise error
-    return result
+        suite.request("petsc")
+    return ranks_for(scene.solver.backend)
 
 
 class _Run:
     """The state of one run loop: model, sampler, writers, position in the output plan."""
 
     def __init__(
-        self, scene: Scene, out_dir: Path | None, progress: bool | None, comm=None
+        self, scene: Scene, out_dir: Path | None, progress: bool | None, ranks: Ranks | None = None
     ) -> None:
         self.scene = scene
         self.out_dir = out_dir
-        self.comm = comm if comm is not None else _communicator(scene)
-        self.root = self.comm.rank == 0
+        self.ranks = ranks if ranks is not None else ranks_of(scene)
+        self.root = self.ranks.root
         self.progress = progress if self.root else False
         self.times = output_times(scene.t_end, scene.output.every)
         self.timings = {"build": 0.0, "step": 0.0, "sample": 0.0, "write": 0.0}
         t0 = time.perf_counter()
-        self.model = build(scene)
+        self.model = build(scene, self.ranks)
         self.timings["build"] = time.perf_counter() - t0
         self.sampler = self.model.make_sampler()
         self.log = MemoryLog(self.sampler.columns)
@@ -254,7 +228,7 @@ class _Run:
             self.guard(m)  # before anything of this state is written
             return self.sampler(m)
 
-        row = _on_root(self.comm, check_and_measure)
+        row = self.ranks.on_root(check_and_measure)
         t2 = time.perf_counter()
         self.log.write(row)
         if self.root:
@@ -328,8 +302,8 @@ class _Run:
                             raise
                         self.i += 1
                         bar.update(h)
-                        if partitioned:  # a signal reaches the ranks at different steps
-                            flag["stop"] = bool(self.comm.allreduce(int(flag["stop"])))
+                        # a signal reaches the ranks at different steps
+                        flag["stop"] = self.ranks.agree(flag["stop"])
                         if flag["stop"] and self.i < n:
                             self.timings["step"] += time.perf_counter() - t1
                             self.checkpoint()
@@ -342,8 +316,8 @@ class _Run:
                     self.k += 1
                     self.i = 0
                     done = self.k == len(times)
-                    if partitioned:  # a signal may have come while rank 0 was writing
-                        flag["stop"] = bool(self.comm.allreduce(int(flag["stop"])))
+                    # a signal may have come while rank 0 was writing
+                    flag["stop"] = self.ranks.agree(flag["stop"])
                     if (
                         done
                         or flag["stop"]
@@ -382,7 +356,7 @@ class _Run:
                 "dt": scene.dt,
                 "steps": model.steps,
                 "grid_cells": model.grid.n_cells,
-                "mpi_ranks": self.comm.size,
+                "mpi_ranks": self.ranks.size,
                 "solver": {
                     "backend": model.backend,
                     "linear_solver": model.solver_description(),
@@ -396,7 +370,7 @@ class _Run:
             }
             meta.update(model.run_info())
             atomic_write_text(out_dir / "run.json", json.dumps(meta, indent=2) + "\n")
-        return RunResult(scene, observables, model, out_dir, wall, self.timings, self.comm.rank)
+        return RunResult(scene, observables, model, out_dir, wall, self.timings, self.ranks.rank)
 
 
 def run(
@@ -430,15 +404,15 @@ def run(
     t_start = time.perf_counter()
     if not isinstance(scene, Scene):
         scene = load_scene(scene)
-    comm = _communicator(scene)
+    ranks = ranks_of(scene)
 
     def prepare():
         path = prepare_out(out, overwrite)
         atomic_write_text(path / "scene.toml", scene.to_toml())
         return path
 
-    out_dir = _on_root(comm, prepare) if out is not None else None
-    r = _Run(scene, out_dir, progress, comm)
+    out_dir = ranks.on_root(prepare) if out is not None else None
+    r = _Run(scene, out_dir, progress, ranks)
     try:
         if out_dir is not None and r.root:
             r.csv = CsvWriter(out_dir / "observables.csv", r.sampler.columns)
@@ -498,7 +472,7 @@ def resume(out: str | os.PathLike, progress: bool | None = None) -> RunResult:
     except tomllib.TOMLDecodeError as exc:
         raise SceneError(str(scene_file), f"is not valid TOML: {exc}") from None
     scene = scene_from_dict(data, name=name)
-    r = _Run(scene, out_dir, progress, _communicator(scene))
+    r = _Run(scene, out_dir, progress, ranks_of(scene))
     try:
         r.model.restore(arrays)
     except (KeyError, ValueError) as exc:
@@ -517,7 +491,7 @@ def resume(out: str | os.PathLike, progress: bool | None = None) -> RunResult:
         raise SceneError(str(csv_path), "holds fewer rows than the checkpoint recorded")
     for j in range(rows):
         r.log.write({c: old[c][j] for c in r.sampler.columns})
-    r.comm.Barrier()  # every rank has read the file before rank 0 rewrites it
+    r.ranks.barrier()  # every rank has read the file before rank 0 rewrites it
     try:
         if r.root:
             lines = csv_path.read_text(encoding="utf-8").splitlines(keepends=True)
