@@ -1,4 +1,4 @@
-"""The ``pdebact`` command line: ``run``, ``scenes``.
+"""The ``pdebact`` command line: ``run``, ``resume``, ``scenes``, ``sweep``, ``render``, ``bench``.
 
 Exit status: 0 on success, 2 for a refused scene or bad arguments, 1 when sweep members failed,
 3 for a diverged run, 130 when interrupted.

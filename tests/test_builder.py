@@ -108,3 +108,30 @@ def test_auto_linear_method():
     assert choose_linear_method("auto", 1e-10, 0.05, 0.05) == "cg"
     assert choose_linear_method("auto", 1e-10, 1e-6, 0.05) == "lu"
     assert choose_linear_method("cg", 1e-10, None, 0.05) == "cg"
+
+
+def test_a_term_the_model_would_not_build_is_refused():
+    """Every term the spec lists is built, or the scene is refused (one line naming effects)."""
+    from pdebact.errors import SceneError
+    from pdebact.models.continuum import ContinuumModel, check_buildable
+    from pdebact.scene.terms import ContinuumSpec
+
+    scene = small_scene({"nutrient_diffusion": {"D": 0.1}})
+    good = ContinuumSpec()
+    good.add("c", Diffusion(0.1))
+    good.add("c", Consumption(1.0))
+    good.add("rho_b", Diffusion(1e-3, weight="c"))
+    good.add("rho_b", Transfer())
+    check_buildable(good)
+    cases = {
+        "2 Diffusion terms act on c": [("c", Diffusion(0.1)), ("c", Diffusion(0.2))],
+        "no Transfer term for c": [("c", Transfer())],
+        "no Consumption term for rho_b": [("rho_b", Consumption(1.0))],
+        "weighted diffusion of c": [("c", Diffusion(0.1, weight="c"))],
+    }
+    for message, terms in cases.items():
+        spec = ContinuumSpec()
+        for name, term in terms:
+            spec.add(name, term)
+        with pytest.raises(SceneError, match=message):
+            ContinuumModel(scene, spec)

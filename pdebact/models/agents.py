@@ -1,8 +1,10 @@
-r"""The agent-based colony: rod-shaped cells (package `particles`) on a FiPy nutrient field.
+r"""The agent-based colony: rod-shaped cells (package `particles`) on a nutrient grid.
 
 Cells grow :math:`dl/dt = \phi (A/\bar A) f(c)`, :math:`f(c) = c/(1+c)`, divide at rate
 :math:`k_{div}` once at :math:`l_{max}`, push each other with Hertz contacts (overdamped), and
-consume the nutrient, which diffuses on a periodic FiPy grid over the box:
+consume the nutrient, which diffuses on a doubly periodic grid over the box (the finite-volume
+discretisation FiPy defines, solved by the spectral layer or, with ``solver.backend = "fipy"``,
+by FiPy):
 
 .. math:: \partial_t c = D\nabla^2 c - k_c \sum_i A_i f(c(\bm r_i))\,\delta(\bm r - \bm r_i).
 

@@ -1,4 +1,8 @@
-r"""Continuum nutrient–bacteria models (NB, NBNL, sNB, sNBNL) on a FiPy grid.
+r"""Continuum nutrient–bacteria models (NB, NBNL, sNB, sNBNL) on a finite-volume grid.
+
+The discretisation is FiPy's (`pdebact.solvers.fvm`); the spectral layer
+(`pdebact.solvers.spectral`, the default where it is accurate) solves the same discrete
+equations faster.
 
 Fields: bacteria :math:`\rho_B`, nutrient c, total :math:`\rho = \rho_B + c`. The model is
 assembled from the scene's effects (`pdebact.scene.effects`) into a `ContinuumSpec`; a term exists
@@ -103,6 +107,7 @@ from typing import Any
 
 import numpy as np
 
+from ..errors import SceneError
 from ..noise.keyed import keyed_demographic_step
 from ..noise.stream import demographic_step, noise_sigma
 from ..parallel.comm import SerialComm
@@ -110,11 +115,7 @@ from ..parallel.ranks import Ranks, ranks_for
 from ..scene.schema import Scene, window_sizes
 from ..scene.terms import Consumption, ContinuumSpec, Diffusion, Transfer
 from ..solvers import fvm, kernels
-from ..solvers.backends import (  # noqa: F401 (choose_linear_method: re-exported)
-    choose_linear_method,
-    choose_solver,
-    describe_solver,
-)
+from ..solvers.backends import choose_solver, describe_solver
 from ..solvers.reports import FixUpLog
 from . import stepping
 from .observables import ContinuumSampler, bacteria_fraction, continuum_fields
@@ -251,6 +252,41 @@ class RankBlock(WholeGrid):
         return out
 
 
+#: the terms the continuum model builds, per field: (term type, at most this many)
+BUILDABLE = {
+    "c": {Diffusion: 1, Consumption: 1},
+    "rho_b": {Diffusion: 1, Transfer: 1},
+}
+
+
+def check_buildable(spec: ContinuumSpec) -> None:
+    """Refuse a spec with a term the continuum model would not build (`BUILDABLE`): every term
+    an effect adds is built, or the scene is refused before any work starts."""
+    for name, terms in spec.terms.items():
+        allowed = BUILDABLE.get(name, {})
+        for kind in {type(t) for t in terms}:
+            n = sum(isinstance(t, kind) for t in terms)
+            if kind not in allowed:
+                raise SceneError(
+                    "effects", f"the continuum model has no {kind.__name__} term for {name}"
+                )
+            if n > allowed[kind]:
+                raise SceneError(
+                    "effects",
+                    f"{n} {kind.__name__} terms act on {name}; the continuum model builds "
+                    f"{allowed[kind]}",
+                )
+        for t in terms:
+            if isinstance(t, Diffusion) and t.weight not in (None, "c"):
+                raise SceneError("effects", f"diffusion of {name} weighted by {t.weight!r}")
+            if isinstance(t, Diffusion) and t.weight is not None and name != "rho_b":
+                raise SceneError("effects", f"weighted diffusion of {name}")
+            if isinstance(t, Consumption) and t.by != "rho_b":
+                raise SceneError("effects", f"consumption of {name} by {t.by!r}")
+            if isinstance(t, Transfer) and t.source != "c":
+                raise SceneError("effects", f"transfer to {name} from {t.source!r}")
+
+
 class ContinuumOutputs:
     """What the run loop, the guard and the writers read of a continuum state.
 
@@ -311,6 +347,7 @@ class ContinuumModel(ContinuumOutputs):
     """
 
     def __init__(self, scene: Scene, spec: ContinuumSpec, ranks: Ranks | None = None) -> None:
+        check_buildable(spec)
         self.scene = scene
         self.spec = spec
         d = scene.domain

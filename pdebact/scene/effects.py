@@ -223,7 +223,7 @@ class AgentConsumption(Effect):
 
 @register
 class AgentNutrientDiffusion(Effect):
-    r"""Nutrient diffusion :math:`D\nabla^2 c` on the periodic FiPy grid, implicit."""
+    r"""Nutrient diffusion :math:`D\nabla^2 c` on the doubly periodic nutrient grid, implicit."""
 
     name = "nutrient_diffusion"
     kind = "agents"
