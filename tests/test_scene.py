@@ -8,6 +8,7 @@ import pytest
 
 import pdebact
 from pdebact.scene.schema import (
+    DT_ERROR,
     builtin_scenes,
     dumps_toml,
     load_scene,
@@ -63,7 +64,8 @@ def test_overrides_from_strings_and_dicts():
     assert s.effects.noise.scaling == "continuum"
     s = scene_from_dict(BASE, overrides={"effects.noise": False, "scene.dt": "auto"})
     assert not s.has("noise")
-    assert s.dt == pytest.approx(0.02)  # gamma C0 dt = 0.02
+    a, q = DT_ERROR[1]  # the measured error law: γC0·dt = (dt_tolerance / A)^(1/q), γ = C0 = 1
+    assert s.dt == pytest.approx((1e-2 / a) ** (1 / q)) and 0.017 < s.dt < 0.019
     assert parse_override("a.b=[1, 2]") == ("a.b", [1, 2])
     assert s.replace(**{"initial.C0": 2.0}).initial.C0 == 2.0
 

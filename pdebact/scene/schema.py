@@ -67,6 +67,12 @@ SOLVER_SCHEMA = {
         choices=(1, 2),
         doc="continuum step: 1 (Lie splitting, ≥ 0 for any dt) or 2 (Strang, second order)",
     ),
+    "dt_tolerance": Param(
+        "float",
+        default=1e-2,
+        bound="fraction",
+        doc='scene.dt = "auto" (continuum): the error of ρ_B it allows, relative to C0',
+    ),
 }
 
 CONTINUUM_DOMAIN = {
@@ -329,23 +335,40 @@ def _memory_available() -> int:
         return 1 << 62
 
 
+#: the measured worst-case step error of the mean-field front per ``solver.time_order``:
+#: max|Δρ_B|/C0 ≤ A (γC0Δt)^q, as (A, q), over D/D_B = 1 … 200, C0 = 0.25 … 4 and grids of
+#: λ*Δy = 0.45 … 1.8 (``python -m validation.auto_dt``; `tests/test_auto_dt_data.py` holds these
+#: equal to what its committed data give)
+DT_ERROR = {1: (0.45, 0.95), 2: (1.9, 1.8)}
+
+
 def auto_dt(
-    kind: str, effects: Mapping[str, Mapping[str, Any]], initial: Mapping, every: float
+    kind: str,
+    effects: Mapping[str, Mapping[str, Any]],
+    initial: Mapping,
+    every: float,
+    tolerance: float = 1e-2,
+    order: int = 1,
 ) -> float:
     r"""The time step chosen for ``dt = "auto"``.
 
-    Continuum: the implicit diffusion is stable for any step, so dt is set by the accuracy of
-    the explicit growth transfer: :math:`\gamma C_0\,\Delta t = 0.02`, which keeps its first-order
-    error in the growth rate (and in the front speed) near 1%; and by the noise step, whose
-    splitting error grows with :math:`\Delta t` too. Never longer than the output interval.
+    Continuum, with growth: the implicit diffusion is stable for any step, so dt is set by
+    accuracy. The step error of the mean-field front was measured (`DT_ERROR`):
+    :math:`\max|\Delta\rho_B|/C_0 \le A\,(\gamma C_0\Delta t)^q`, so
+    :math:`\gamma C_0\Delta t = (\text{tol}/A)^{1/q}` keeps it within ``tolerance``
+    (``solver.dt_tolerance``): at the default 1e-2, :math:`\gamma C_0\Delta t` = 0.018 for
+    ``time_order = 1`` and 0.054 for 2. With noise the rule bounds the deterministic part (the
+    noise's own splitting error is measured in the validation, README "Status"). Without growth,
+    the output interval. Never longer than the output interval. Agents: 0.01 h, the coupling
+    step of growth, division and nutrient (the mechanics sub-steps adapt inside it).
     """
     if kind == "agents":
-        # the coupling step of growth, division and nutrient; mechanics sub-steps adapt inside it
         return float(min(every, 0.01))
     dt = every
     if "growth" in effects:
         rate = effects["growth"]["gamma"] * max(initial.get("C0", 1.0), 1e-12)
-        dt = min(dt, 0.02 / rate)
+        a, q = DT_ERROR[order]
+        dt = min(dt, (tolerance / a) ** (1.0 / q) / rate)
     return float(dt)
 
 
@@ -424,7 +447,9 @@ def scene_from_dict(
         output["png_every"] = t_end / 10.0
     dt = head["dt"]
     if dt == "auto":
-        dt = auto_dt(kind, effects, initial, output["every"])
+        dt = auto_dt(
+            kind, effects, initial, output["every"], solver["dt_tolerance"], solver["time_order"]
+        )
     elif dt > t_end:
         raise SceneError("scene.dt", f"is longer than scene.t_end ({dt} > {t_end})")
 
