@@ -50,6 +50,7 @@ from ..scene.effects import AgentGrowth
 from ..scene.schema import Scene, seam_margin
 from ..solvers import fvm
 from ..solvers.backends import choose_solver, describe_solver
+from ..solvers.equations import make_equation
 from ..solvers.reports import FixUpLog
 from . import stepping
 from .agent_observables import AgentSampler
@@ -155,28 +156,15 @@ class AgentModel:
         self.fixup = FixUpLog()  # what the restore after each nutrient solve did
 
     def _nutrient_equation(self, scene: Scene, spec: AgentSpec):
-        """The implicit nutrient step: spectral layer where it applies, FiPy otherwise."""
+        """The implicit nutrient step on the model's solver layer, with the cells' uptake rate
+        per unit area as its sink (`pdebact.solvers.equations.make_equation`)."""
         D = spec.nutrient_diffusion["D"] if spec.nutrient_diffusion else None
-        has_sink = spec.consumption is not None
-        tol, maxit = scene.solver.tolerance, scene.solver.max_iterations
-        if self.backend == "spectral":
-            from ..solvers.spectral import SpectralEquation
-
-            return SpectralEquation(
-                self.grid, diffusion=D, sink=(lambda: self._rate) if has_sink else None,
-                tolerance=tol, max_iterations=maxit, name="c",
-            )  # fmt: skip
-        c_var = fvm.cell_field(self.grid, "c", self._cc)
-        rate_var = fvm.cell_field(self.grid, "uptake_rate", 0.0)
-        eq = fvm.ImplicitEquation(
-            c_var, diffusion=D, sink=rate_var if has_sink else None,
-            solver=fvm.SolverConfig(tol, maxit, self.linear_method),
+        return make_equation(
+            self.backend, self.grid, "c", diffusion=D,
+            sink=(lambda: self._rate) if spec.consumption is not None else None,
+            tolerance=scene.solver.tolerance, max_iterations=scene.solver.max_iterations,
+            method=self.linear_method,
         )  # fmt: skip
-
-        def sync() -> None:
-            fvm.set_values(rate_var, self._rate)
-
-        return fvm.FipyEquation(eq, sync)
 
     # ------------------------------------------------------------------ state
 

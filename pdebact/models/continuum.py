@@ -116,6 +116,7 @@ from ..scene.schema import Scene, window_sizes
 from ..scene.terms import Consumption, ContinuumSpec, Diffusion, Transfer
 from ..solvers import fvm, kernels
 from ..solvers.backends import choose_solver, describe_solver
+from ..solvers.equations import make_equation
 from ..solvers.reports import FixUpLog
 from . import stepping
 from .observables import ContinuumSampler, bacteria_fraction, continuum_fields
@@ -384,7 +385,6 @@ class ContinuumModel(ContinuumOutputs):
             sv.backend, sv.method, pulled=True, tolerance=sv.tolerance, sigma=self.noise_sigma,
             dt=scene.dt, nonlinear=nonlinear, nx=d.nx,
         )  # fmt: skip
-        solver = fvm.SolverConfig(sv.tolerance, sv.max_iterations, self.linear_method)
 
         self.gamma = 0.0
         for term in spec.terms["c"]:
@@ -408,10 +408,7 @@ class ContinuumModel(ContinuumOutputs):
         )
         self.equations: dict[str, Any] = {}
         self.fixup = FixUpLog()  # what the mass fix-up after each solve did (`_fix_up`)
-        if self.backend == "spectral":
-            self._build_spectral(spec)
-        else:
-            self._build_fipy(spec, solver)
+        self._build_equations(spec)
 
         self._rng = None
         self._noise_key: int | None = None  # the keyed generator's key (a uint64)
@@ -422,33 +419,37 @@ class ContinuumModel(ContinuumOutputs):
             else:
                 self._rng = np.random.default_rng(noise_seq)
 
-    def _build_spectral(self, spec: ContinuumSpec) -> None:
-        from ..solvers.spectral import SpectralEquation
-
-        tol, maxit = self.scene.solver.tolerance, self.scene.solver.max_iterations
-        split = self.time_order == 2  # diffusion only: the reaction is its own exact sub-step
+    def _build_equations(self, spec: ContinuumSpec) -> None:
+        """One implicit equation per field that has terms, on the model's solver layer
+        (`pdebact.solvers.equations.make_equation`). At ``time_order = 2`` only diffusion is
+        solved (the reaction is its own exact sub-step), with the Patankar diagonal of MPRK22's
+        second stage as the sink (`_mprk22`)."""
+        sv = self.scene.solver
+        common = {"tolerance": sv.tolerance, "max_iterations": sv.max_iterations,
+                  "method": self.linear_method}  # fmt: skip
+        split = self.time_order == 2
         c_diff = [t for t in spec.terms["c"] if isinstance(t, Diffusion)]
         if spec.terms["c"] and not (split and not c_diff):
-            self.equations["c"] = SpectralEquation(
-                self.grid,
-                diffusion=c_diff[0].coeff if c_diff else None,
-                sink=(lambda: self._sink["c"]) if split else (
-                    self._nutrient_sink if self.gamma > 0 else None),
-                tolerance=tol, max_iterations=maxit, name="c",
+            sink = None
+            if split:
+                sink = lambda: self._sink["c"]  # noqa: E731
+            elif self.gamma > 0:
+                sink = self._nutrient_sink
+            self.equations["c"] = make_equation(
+                self.backend, self.grid, "c", diffusion=c_diff[0].coeff if c_diff else None,
+                sink=sink, **common,
             )  # fmt: skip
         b_diff = [t for t in spec.terms["rho_b"] if isinstance(t, Diffusion)]
         if spec.terms["rho_b"] and not (split and not b_diff):
-            weight = None
-            if b_diff and b_diff[0].weight is not None:
-                weight = self._bacteria_weight
+            weighted = bool(b_diff) and b_diff[0].weight is not None
             has_source = spec.has("rho_b", Transfer) and not split
-            self.equations["rho_b"] = SpectralEquation(
-                self.grid,
+            self.equations["rho_b"] = make_equation(
+                self.backend, self.grid, "rho_B",
                 diffusion=b_diff[0].coeff if b_diff else None,
-                weight=weight,
+                weight=self._bacteria_weight if weighted else None,
                 sink=(lambda: self._sink["rho_b"]) if split else None,
                 source=(lambda: self._transfer) if has_source else None,
-                tolerance=tol, max_iterations=maxit, name="rho_B",
+                **common,
             )  # fmt: skip
 
     def _nutrient_sink(self) -> np.ndarray:
@@ -463,48 +464,6 @@ class ContinuumModel(ContinuumOutputs):
         if self._scratch.shape != self._cc.shape:
             self._scratch = np.empty_like(self._cc)
         return np.maximum(self._cc, 0.0, out=self._scratch)
-
-    def _build_fipy(self, spec: ContinuumSpec, solver: fvm.SolverConfig) -> None:
-        g = self.grid
-        rb_var = fvm.cell_field(g, "rho_B", self._rb)
-        c_var = fvm.cell_field(g, "c", self._cc)
-        tr_var = fvm.cell_field(g, "transfer", 0.0)
-        # time_order = 2: the Patankar diagonal of MPRK22's second stage (`_mprk22`)
-        k_vars = {f: fvm.cell_field(g, f"k_{f}", 0.0) for f in ("c", "rho_b")}
-
-        def sync() -> None:
-            fvm.set_values(rb_var, self._rb)
-            fvm.set_values(c_var, self._cc)
-            fvm.set_values(tr_var, self._transfer)
-            if split:
-                for f, var in k_vars.items():
-                    fvm.set_values(var, self._sink[f])
-
-        split = self.time_order == 2  # diffusion only: the reaction is its own exact sub-step
-        c_diff = [t for t in spec.terms["c"] if isinstance(t, Diffusion)]
-        if spec.terms["c"] and not (split and not c_diff):
-            eq = fvm.ImplicitEquation(
-                c_var,
-                diffusion=c_diff[0].coeff if c_diff else None,
-                sink=k_vars["c"] if split else (self.gamma * rb_var if self.gamma > 0 else None),
-                solver=solver,
-            )
-            self.equations["c"] = fvm.FipyEquation(eq, sync)
-        b_diff = [t for t in spec.terms["rho_b"] if isinstance(t, Diffusion)]
-        has_transfer = spec.has("rho_b", Transfer) and not split
-        if spec.terms["rho_b"] and not (split and not b_diff):
-            coeff = None
-            if b_diff:
-                term = b_diff[0]
-                coeff = term.coeff if term.weight is None else term.coeff * c_var.faceValue
-            eq = fvm.ImplicitEquation(
-                rb_var,
-                diffusion=coeff,
-                sink=k_vars["rho_b"] if split else None,
-                source=tr_var if has_transfer else None,
-                solver=solver,
-            )
-            self.equations["rho_b"] = fvm.FipyEquation(eq, sync)
 
     # ------------------------------------------------------------------ state
 

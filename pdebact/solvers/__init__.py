@@ -1,6 +1,7 @@
 """The solver layer: one implicit step of each equation, on FiPy (`fvm`) or fast (`spectral`).
 
-`backends` resolves ``solver.backend`` and ``solver.method`` for both models and says what
+`equations.make_equation` builds an equation on either layer (both models build theirs
+there); `backends` resolves ``solver.backend`` and ``solver.method`` for both models and says what
 each costs in memory; `suite` fixes FiPy's solver suite before FiPy is first imported;
 `reports` says how each linear solve ended; `kernels` are the numba kernels of the fast path.
 Importing this package does not import FiPy.
