@@ -25,8 +25,8 @@ def test_notebooks_are_generated_from_make_notebooks(tmp_path, monkeypatch):
 
 
 # The notebooks of front_speed, roughness, morphology, brunet_derrida and work_precision run the
-# computation tests/test_validation_NAME.py runs; executing them in a kernel would do it twice, so
-# those tests run the notebooks' cells on the result they computed (`tests.helpers.
+# computation tests/validation/test_validation_NAME.py runs; executing them in a kernel would do it
+# twice, so those tests run the notebooks' cells on the result they computed (`tests.helpers.
 # run_notebook_cells`), and only bramson's, which is cheap, runs here in a kernel end to end.
 CHEAP = [p for p in NOTEBOOKS if p.stem == "bramson"]
 

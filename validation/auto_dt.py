@@ -25,8 +25,8 @@ nutrient diffusion). So the rule takes, per order, the worst-case law over the m
 error ≤ A (γC0Δt)^q (`constants`), and `pdebact.scene.schema.auto_dt` sets
 :math:`\gamma C_0\Delta t = (\text{tol}/A)^{1/q}`, tol = ``solver.dt_tolerance`` (relative to
 C0). At the paper's parameters it is conservative by a factor 1–2 (order 1) and up to 10
-(order 2 at C0 = 4). ``tests/test_auto_dt_data.py`` recomputes the committed table and the law
-from the committed data and checks that the scene's constants are these.
+(order 2 at C0 = 4). ``tests/validation/test_auto_dt_data.py`` recomputes the committed table and
+the law from the committed data and checks that the scene's constants are these.
 
 Run: ``python -m validation.auto_dt`` (≈ 3 min of one core; writes ``validation/data/auto_dt/``).
 """

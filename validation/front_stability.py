@@ -22,7 +22,7 @@ ln|A| over the second half of the run; a stable pulled front relaxes a long wave
 Run: ``python -m validation.front_stability --full`` (≈ 10 min of one core; writes the
 amplitude series to ``validation/data/front_stability/``, the table and the figure), or
 ``--analyse`` to redo the table and figure from the committed series
-(``tests/test_front_stability_data.py`` recomputes the table).
+(``tests/validation/test_front_stability_data.py`` recomputes the table).
 """
 
 from __future__ import annotations

@@ -20,8 +20,8 @@ Members are ordinary run folders under ``--runs`` (checkpointed: running the com
 resumes what was interrupted and skips what is finished); the member seeds are those of
 ``pdebact sweep`` (`pdebact.runs.sweep.member_seeds`). ``--collect`` copies each finished member's
 ``observables.csv`` into ``validation/data/snb_speed/`` (the committed data), and the analysis
-(``table``) reads only those files, so that ``tests/test_snb_speed_data.py`` can recompute the
-committed table.
+(``table``) reads only those files, so that ``tests/validation/test_snb_speed_data.py`` can
+recompute the committed table.
 
 Run (hours on 2 cores; the order is cheapest first)::
 

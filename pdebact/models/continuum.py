@@ -82,7 +82,7 @@ first-order step costs three steps per step and can go negative too; BDF2 needs 
 step (state beyond the fields). Taking the reaction out of the solves also makes the nutrient's
 solve a constant-coefficient one (direct instead of preconditioned CG). MPRK22 alone would do
 for c, but it is less accurate in the stiff regime (measured on the front of
-`tests/test_time_order.py` at D Δt/Δx² = 25 … 3: 1.3-3.4× SDIRK2's error of ρ_B, an observed
+`tests/models/test_time_order.py` at D Δt/Δx² = 25 … 3: 1.3-3.4× SDIRK2's error of ρ_B, an observed
 order of 1.3-1.6 there), hence only the fallback. No second-order linear scheme is non-negative
 for every Δt (Bolley–Crouzeix): here the reaction, MPRK22 (a nonlinear scheme) and SDIRK2's
 first stage are; SDIRK2's second stage is where :math:`(\sqrt2 - 1)\Delta t\,\max_P

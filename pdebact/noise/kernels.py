@@ -5,8 +5,8 @@ given (numba's support for ``numpy.random.Generator``: the same bit stream, so t
 state, checkpoints and seeds work as with numpy). numba's ``standard_exponential`` and
 ``standard_gamma`` draw numpy's numbers; its ``poisson`` does not (see `poisson_ptrs`), so the
 kernel has its own. `put_minority` writes a cell back after a step of its minority fraction
-(also used by the keyed kernels). No fast-math; `tests/test_kernels.py` compares every kernel
-with a plain-numpy reference. The compiled code is cached (``cache=True``) and keyed by the
+(also used by the keyed kernels). No fast-math; `tests/solvers/test_kernels.py` compares every
+kernel with a plain-numpy reference. The compiled code is cached (``cache=True``) and keyed by the
 sources of all kernel modules of this folder (`particles._cache.key_caches_by_sources`, called
 in the package's ``__init__``).
 """
@@ -76,7 +76,8 @@ def poisson_ptrs(rng, lam):
 
     (numba 0.68's own ``Generator.poisson`` truncates k toward zero where numpy takes the floor,
     which accepts k = 0 for k ∈ (−1, 0): P(0) twice too large at lam = 10. This port takes the
-    floor and draws the same numbers as numpy's ``Generator.poisson``: see tests/test_kernels.py.)
+    floor and draws the same numbers as numpy's ``Generator.poisson``: see
+    tests/solvers/test_kernels.py.)
     """
     slam = math.sqrt(lam)
     loglam = math.log(lam)

@@ -11,8 +11,8 @@ second) at 1 000 / 10 000 / 30 000 cells.
 The two solver layers of one model and size are built side by side and timed in alternation,
 one step of each in turn (`time_interleaved`), so that a busy machine slows both alike; each row
 also gives ``ratio_to_spectral``, the median FiPy step over the median spectral step. The FiPy
-layer is left out at 2048² (its matrices need ≈ 10 GB there). ``python -m pdebact.runs.bench`` runs a
-subset (``--sizes 1024 --models sNB sNBNL --backends spectral fipy --steps 5``).
+layer is left out at 2048² (its matrices need ≈ 10 GB there). ``python -m pdebact.runs.bench`` runs
+a subset (``--sizes 1024 --models sNB sNBNL --backends spectral fipy --steps 5``).
 """
 
 from __future__ import annotations
@@ -194,7 +194,9 @@ def main(argv=None) -> int:
     """``python -m pdebact.runs.bench [--sizes N ...] [--models M ...] [--backends B ...]``."""
     import argparse
 
-    p = argparse.ArgumentParser(prog="python -m pdebact.runs.bench", description=__doc__.split("\n")[0])
+    p = argparse.ArgumentParser(
+        prog="python -m pdebact.runs.bench", description=__doc__.split("\n")[0]
+    )
     add_arguments(p)
     run_from_args(p.parse_args(argv))
     return 0

@@ -16,9 +16,9 @@ from pathlib import Path
 
 from ..errors import SceneError
 from ..io.pictures import save_colony_png, save_fraction_png
+from ..io.vtk import read_pvd
 from .results import read_cells_frame as _cells
 from .results import read_run_scene as _scene
-from ..io.vtk import read_pvd
 
 
 def render(

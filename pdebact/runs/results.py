@@ -32,8 +32,8 @@ from typing import Any
 import numpy as np
 
 from ..errors import SceneError
-from ..scene.schema import Scene, scene_from_dict
 from ..io.writers import read_csv
+from ..scene.schema import Scene, scene_from_dict
 
 __all__ = ["Frame", "Frames", "RunFolder", "SweepFolder", "open_run", "open_sweep"]
 

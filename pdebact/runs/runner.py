@@ -30,7 +30,6 @@ import json
 import os
 import platform
 import signal
-import sys
 import threading
 import time
 import tomllib
@@ -40,23 +39,23 @@ from typing import Any
 
 import numpy as np
 
-from ..models.builder import build
 from ..errors import DivergenceError, SceneError, SolverError
-from ..models.guard import Guard
-from ..parallel.ranks import Ranks, ranks_for
 from ..io.pictures import save_run_plot
-from ..scene.schema import Scene, load_scene, scene_from_dict
-from ..models.stepping import steps_in
 from ..io.writers import (
     CsvWriter,
     MemoryLog,
     PictureWriter,
-    progress_bar,
     StateWriter,
     atomic_path,
     atomic_write_text,
+    progress_bar,
     read_csv,
 )  # fmt: skip
+from ..models.builder import build
+from ..models.guard import Guard
+from ..models.stepping import steps_in
+from ..parallel.ranks import Ranks, ranks_for
+from ..scene.schema import Scene, load_scene, scene_from_dict
 
 RUN_MARKERS = ("scene.toml", "observables.csv")
 CHECKPOINT = "checkpoint.npz"

@@ -96,9 +96,9 @@ from typing import Any
 import numpy as np
 
 from ..errors import SceneError
-from .runner import CHECKPOINT, RunInterrupted, resume, run
-from ..scene.schema import Scene, load_scene, parse_override, scene_from_dict
 from ..io.writers import atomic_write_text, format_value, progress_bar, read_csv
+from ..scene.schema import Scene, load_scene, parse_override, scene_from_dict
+from .runner import CHECKPOINT, RunInterrupted, resume, run
 
 __all__ = [
     "Member",

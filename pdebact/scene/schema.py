@@ -337,8 +337,8 @@ def _memory_available() -> int:
 
 #: the measured worst-case step error of the mean-field front per ``solver.time_order``:
 #: max|Δρ_B|/C0 ≤ A (γC0Δt)^q, as (A, q), over D/D_B = 1 … 200, C0 = 0.25 … 4 and grids of
-#: λ*Δy = 0.45 … 1.8 (``python -m validation.auto_dt``; `tests/test_auto_dt_data.py` holds these
-#: equal to what its committed data give)
+#: λ*Δy = 0.45 … 1.8 (``python -m validation.auto_dt``; `tests/validation/test_auto_dt_data.py`
+#: holds these equal to what its committed data give)
 DT_ERROR = {1: (0.45, 0.95), 2: (1.9, 1.8)}
 
 

@@ -6,8 +6,8 @@ the Thomas sweeps of the line solves, and the clipping/restoring of totals after
 compute the same quantities as the numpy code they replace, in float64, with no fast-math (no
 reassociation, no FMA contraction), so the elementwise results are the same numbers; only the
 order of summation in reductions differs (each reduction is documented).
-`tests/test_kernels.py` compares every kernel with a plain-numpy reference. The noise's kernels
-are in `pdebact.noise.kernels`.
+`tests/solvers/test_kernels.py` compares every kernel with a plain-numpy reference. The noise's
+kernels are in `pdebact.noise.kernels`.
 
 All kernels are compiled on first use (``cache=True``: the compiled code is kept in
 ``__pycache__`` beside the module between processes) and run in the calling thread. Their
@@ -394,7 +394,7 @@ def logistic_transfer(rb, cc, rate_tau):
     ≥ 0 and with componentwise relative accuracy (no differences are taken, no overflow for any
     τ); their sum is s to a few ε. A cell with ρ_B ≤ 0 or c ≤ 0 is a fixed point (unchanged).
     The reference is the closed form :math:`\rho_B(\tau) = s\rho_B e^{\gamma s\tau}/(c +
-    \rho_B e^{\gamma s\tau})` evaluated in numpy (`tests/test_kernels.py`).
+    \rho_B e^{\gamma s\tau})` evaluated in numpy (`tests/solvers/test_kernels.py`).
     """
     for i in range(rb.size):
         r = rb[i]

@@ -1,9 +1,9 @@
 r"""A small distributed split-step run whose gathered result must not depend on the number of ranks.
 
-Run as ``mpiexec -n P python tests/mpi_prototype.py --out result.npz`` (or without ``mpiexec`` for
-one rank). Rank 0 makes a reproducible initial (ny, nx) pair of fields :math:`\rho_B, c` (with
-some cells at :math:`u = 0` and :math:`u = 1`), scatters the row blocks (:func:`partition`), and
-every step each rank
+Run as ``mpiexec -n P python tests/parallel/mpi_prototype.py --out result.npz`` (or without
+``mpiexec`` for one rank). Rank 0 makes a reproducible initial (ny, nx) pair of fields
+:math:`\rho_B, c` (with some cells at :math:`u = 0` and :math:`u = 1`), scatters the row blocks
+(:func:`partition`), and every step each rank
 
 1. exchanges one ghost row with its neighbours (:func:`exchange_halo`) and takes an
    explicit diffusion step of :math:`\rho_B` (five-point Laplacian, zero-flux edges,
@@ -371,9 +371,9 @@ def fipy_check(ny: int, nx: int, steps: int, seed: int, tolerance: float = 1e-14
 
 
 def main(argv: list[str] | None = None) -> int:
-    """Command line: ``python tests/mpi_prototype.py [--ny N] [--nx N] [--steps N] [--seed N]
-    [--scheme even|fipy] --out FILE.npz``. Returns the exit status."""
-    ap = argparse.ArgumentParser(prog="python tests/mpi_prototype.py", description=__doc__)
+    """Command line: ``python tests/parallel/mpi_prototype.py [--ny N] [--nx N] [--steps N] [--seed
+    N] [--scheme even|fipy] --out FILE.npz``. Returns the exit status."""
+    ap = argparse.ArgumentParser(prog="python tests/parallel/mpi_prototype.py", description=__doc__)
     ap.add_argument("--ny", type=int, default=29)
     ap.add_argument("--nx", type=int, default=17)
     ap.add_argument("--steps", type=int, default=5)

@@ -13,7 +13,7 @@ import pdebact
 import pdebact.models.continuum as continuum
 from pdebact import theory
 from tests.helpers import small_scene
-from tests.test_agents import agent_scene
+from tests.models.test_agents import agent_scene
 
 PAPER = {
     "nutrient_diffusion": {"D": 0.1},

@@ -27,10 +27,10 @@ from pdebact.errors import SceneError
 from pdebact.models.continuum import RankBlock, WholeGrid
 from pdebact.parallel import comm as mpi
 from tests.helpers import small_scene
-from tests.mpi_prototype import partition
-from tests.test_mpi import bits, run_ranks
+from tests.parallel.mpi_prototype import partition
+from tests.parallel.test_mpi import bits, run_ranks
 
-ROOT = Path(__file__).resolve().parent.parent
+ROOT = Path(__file__).resolve().parents[2]
 NOISY = {
     "nutrient_diffusion": {"D": 0.1},
     "bacteria_diffusion": {"D_B": 5e-3},
@@ -386,8 +386,8 @@ def test_partitioned_mean_field_lu_run(tmp_path, petsc):
 
 @pytest.mark.slow
 def test_mpi_check_fipy_petsc_two_ranks_agree(tmp_path, petsc):
-    """`python tests/mpi_prototype.py --fipy`: a FiPy PETSc solve + keyed noise on 2 ranks equals
-    1 rank to the solver tolerance (1e-14)."""
+    """`python tests/parallel/mpi_prototype.py --fipy`: a FiPy PETSc solve + keyed noise on 2 ranks
+    equals 1 rank to the solver tolerance (1e-14)."""
     python, mpiexec, env = petsc
     env = {**env, "FIPY_SOLVERS": "petsc"}
     got = []

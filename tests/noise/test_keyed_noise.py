@@ -18,7 +18,7 @@ from scipy import stats
 
 from pdebact.noise import keyed as kn
 from pdebact.noise import stream as noise
-from tests.mpi_prototype import global_ids, partition
+from tests.parallel.mpi_prototype import global_ids, partition
 
 P_MIN = 1e-3  # goodness-of-fit threshold, see the module docstring
 Z = 5.0  # moment tolerance in standard errors

@@ -9,7 +9,7 @@ import pytest
 import pdebact
 from pdebact.errors import DivergenceError, SceneError
 from pdebact.models.window import Window
-from tests.test_checkpoint import _cli, _wait_rows
+from tests.runs.test_checkpoint import _cli, _wait_rows
 
 # a front with a short nutrient layer (D/v* = 0.22, √(D t) = 0.8 at t = 60), so that a window of
 # height 3 has room enough ahead and the only difference to the whole plate is the retired rows

@@ -20,7 +20,7 @@ EFFECTS = {
 def test_mass_conserved_and_fields_nonnegative_with_noise(nonlinear, boundary, backend):
     """The total is restored to round-off after every step, and the raw solve (before the
     restore) conserves it within what the solver tolerance allows (`assert_raw_conservation`;
-    a loosened solve fails that check, tests/test_safety_nets.py)."""
+    a loosened solve fails that check, tests/models/test_safety_nets.py)."""
     eff = {k: dict(v) for k, v in EFFECTS.items()}
     eff["bacteria_diffusion"]["nonlinear"] = nonlinear
     # strong noise and a loose CG tolerance: conservation must not depend on either

@@ -2,8 +2,8 @@
 
 Always: an in-process fake communicator (one thread per rank, mpi4py's lower-case semantics,
 objects copied through pickle as MPI would). When mpi4py and a matching ``mpiexec`` are
-installed: a real ``mpiexec -n 2`` run of ``python tests/mpi_prototype.py`` compared with P = 1
-(its FiPy/PETSc variant is in test_mpi_run.py).
+installed: a real ``mpiexec -n 2`` run of ``python tests/parallel/mpi_prototype.py`` compared with
+P = 1 (its FiPy/PETSc variant is in test_mpi_run.py).
 """
 
 from __future__ import annotations
@@ -22,8 +22,8 @@ import numpy as np
 import pytest
 
 from pdebact.noise.keyed import keyed_demographic_step
-from tests import mpi_prototype as mpi
-from tests.mpi_prototype import fipy_check, initial_fields, run_check, serial_reference
+from tests.parallel import mpi_prototype as mpi
+from tests.parallel.mpi_prototype import fipy_check, initial_fields, run_check, serial_reference
 
 PROTOTYPE = Path(__file__).with_name("mpi_prototype.py")
 
@@ -303,7 +303,7 @@ def test_serial_comm_and_world_without_mpi4py(monkeypatch):
 
 
 def test_mpi_check_main_writes_npz(tmp_path, monkeypatch):
-    from tests import mpi_prototype as mc
+    from tests.parallel import mpi_prototype as mc
 
     monkeypatch.setattr(mc, "world", mpi.SerialComm)
     out = tmp_path / "r.npz"

@@ -237,7 +237,7 @@ def test_keyed_noise_half_steps_resume_bit_for_bit_and_layers_agree():
     step count is still the whole state (a restored model continues bit for bit), and the FiPy
     layer takes the same step (the noise draws are the same, the solves agree to the
     tolerance)."""
-    from tests.test_mpi_run import keyed
+    from tests.parallel.test_mpi_run import keyed
 
     def steps(m, n):
         for _ in range(n):

@@ -8,7 +8,7 @@ import pytest
 
 import pdebact
 from tests.helpers import small_scene
-from tests.test_agents import agent_scene
+from tests.models.test_agents import agent_scene
 
 
 def test_render_continuum_frames_and_gif(tmp_path):

@@ -28,7 +28,7 @@ from pdebact.models import continuum
 from pdebact.solvers.spectral import SpectralEquation
 from tests.helpers import assert_raw_conservation, small_scene
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 
 SNB = {
     "nutrient_diffusion": {"D": 0.1},

@@ -471,7 +471,7 @@ def test_runs_write_vtk_series_that_match_the_observables(tmp_path):
     """A continuum and an agent run with output.vtk = true: .pvd times are the output times."""
     import pdebact
     from tests.helpers import small_scene
-    from tests.test_agents import agent_scene
+    from tests.models.test_agents import agent_scene
 
     sc = small_scene(
         {"nutrient_diffusion": {"D": 0.1}, "growth": {"gamma": 1.0}},

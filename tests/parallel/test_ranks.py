@@ -6,7 +6,7 @@ import pytest
 
 from pdebact.parallel.comm import SerialComm
 from pdebact.parallel.ranks import Ranks, abort_job, job_rank, job_size, ranks_for
-from tests.test_mpi import run_ranks
+from tests.parallel.test_mpi import run_ranks
 
 
 def test_serial_ranks_only_call():

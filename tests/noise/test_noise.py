@@ -20,7 +20,7 @@ from scipy import stats
 from scipy.special import gammainc
 
 from pdebact.noise.stream import as_generator, demographic_step, dornic, noise_sigma
-from tests.test_kernels import python_demographic
+from tests.solvers.test_kernels import python_demographic
 
 N_SAMPLES = 1_000_000
 N_KS = 200_000

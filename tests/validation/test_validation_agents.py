@@ -83,7 +83,7 @@ def test_diffusion_spreads_the_nutrient(tmp_path):
 
 def test_comparison_page_reads_the_tables(nutrient, tmp_path):
     """The comparison of trends, from the agent table above and continuum tables made here at a
-    tiny size (the continuum scripts are checked in tests/test_validation_*.py)."""
+    tiny size (the continuum scripts are checked in tests/validation/test_validation_*.py)."""
     out, _ = nutrient
     tables = {"agents": comparison._read(out / "agents_nutrient.csv")}
     tables["speed"] = [
