@@ -54,7 +54,6 @@ from ..solvers.equations import make_equation
 from ..solvers.reports import FixUpLog
 from . import stepping
 from .agent_observables import AgentSampler
-from .guard import ADVICE, where
 
 #: stream indices of `Scene.rng_streams` (fixed, so a seed means the same run)
 STREAM_DIVISION, STREAM_INOCULUM = 1, 2
@@ -315,7 +314,8 @@ class AgentModel:
 
     def check_state(self) -> None:
         """The cells' invariants: finite coordinates and lengths, lengths in [0, l_max], unique
-        ids, and (line inoculum) no cell within ``seam_margin`` of the box's periodic seam."""
+        ids, and (line inoculum) no cell within ``seam_margin`` of the box's periodic seam. The
+        nutrient's own checks are the guard's (`checked_fields`)."""
         t, st = self.t, self.cells
         for name in ("x", "y", "theta", "length"):
             a = getattr(st, name)
@@ -330,13 +330,6 @@ class AgentModel:
             raise DivergenceError(f"a cell length left [0, l_max = {l_max}] at t = {t:.6g}")
         if np.unique(st.id).size != st.n:
             raise DivergenceError(f"cell ids are not unique at t = {t:.6g}")
-        c = self._cc
-        if not np.isfinite(c).all() or c.min() < 0:
-            bad = ~np.isfinite(c) | (c < 0)
-            raise DivergenceError(
-                f"nutrient c is negative or not finite {where(self.grid, bad)} "
-                f"at t = {t:.6g}; {ADVICE}"
-            )
         Ly = self.box.Ly
         seam = seam_margin(l_max, self.params.d0)
         line = self.scene.initial.inoculum == "line"

@@ -328,6 +328,18 @@ class _Run:
         finally:
             bar.close()
 
+    @contextlib.contextmanager
+    def driving(self):
+        """Around a run's loop (`run`, `resume`): a divergence says which checkpoint the folder
+        keeps (``exc.checkpoint_t``), and the writers are closed however the loop ends."""
+        try:
+            yield self
+        except DivergenceError as exc:
+            exc.checkpoint_t = self.kept_checkpoint_t()
+            raise
+        finally:
+            self.close()
+
     def close(self) -> None:
         """Close the CSV writer and the state writers (idempotent)."""
         if self.csv is not None:
@@ -412,17 +424,12 @@ def run(
 
     out_dir = ranks.on_root(prepare) if out is not None else None
     r = _Run(scene, out_dir, progress, ranks)
-    try:
+    with r.driving():
         if out_dir is not None and r.root:
             r.csv = CsvWriter(out_dir / "observables.csv", r.sampler.columns)
         r.open_writers()
         r.sample()
         r.loop()
-    except DivergenceError as exc:
-        exc.checkpoint_t = r.kept_checkpoint_t()
-        raise
-    finally:
-        r.close()
     return r.finish(t_start)
 
 
@@ -491,16 +498,11 @@ def resume(out: str | os.PathLike, progress: bool | None = None) -> RunResult:
     for j in range(rows):
         r.log.write({c: old[c][j] for c in r.sampler.columns})
     r.ranks.barrier()  # every rank has read the file before rank 0 rewrites it
-    try:
+    with r.driving():
         if r.root:
             lines = csv_path.read_text(encoding="utf-8").splitlines(keepends=True)
             atomic_write_text(csv_path, "".join(lines[: rows + 1]))  # header + the rows kept
             r.csv = CsvWriter(csv_path, r.sampler.columns, append=True)
         r.open_writers(resume=True)
         r.loop()
-    except DivergenceError as exc:
-        exc.checkpoint_t = r.kept_checkpoint_t()
-        raise
-    finally:
-        r.close()
     return r.finish(t_start)
