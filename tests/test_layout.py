@@ -68,8 +68,11 @@ def _level(dotted: str) -> int | None:
 
 
 def test_every_module_belongs_to_a_layer():
-    names = {p.stem if p.is_file() else p.name for p in PKG.iterdir() if p.name != "__pycache__"}
-    names = {n for n in names if (PKG / n).is_dir() or n.endswith(("py",)) or "." not in n}
+    names = {
+        p.stem if p.is_file() else p.name
+        for p in PKG.iterdir()
+        if p.suffix == ".py" or (p.is_dir() and p.name != "__pycache__")
+    }
     assert names <= set(LEVEL), names - set(LEVEL)
 
 
