@@ -23,8 +23,8 @@ import numpy as np
 
 import pdebact
 
-from .agents_nutrient import base_scene, colony_panel, read_observables
-from .common import agent_size_args, out_dir, write_csv
+from .agents_nutrient import base_scene, colony_panel
+from .common import agent_size_args, out_dir, read_table, write_csv
 
 QUICK = {"Lx": 30.0, "Ly": 120.0, "t_end": 30.0, "D": [1.0, 200.0], "seeds": 2}
 #: the paper's L_y and time in a narrower box (the fronts are planar on average)
@@ -49,7 +49,7 @@ def run(quick: bool = True, out=None, workers: int | None = None, size: str | No
     curves, rows = {}, []
     for p, D in enumerate(size["D"]):
         ms = [m for m in res.members if m.point == p]
-        obs = [read_observables(m.path) for m in ms]
+        obs = [read_table(m.path / "observables.csv") for m in ms]
         t = obs[0]["t"]
         cv = {"t": t, "first": ms[0].path}
         for k in COLUMNS:

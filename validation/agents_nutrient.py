@@ -35,7 +35,7 @@ import numpy as np
 
 import pdebact
 
-from .common import agent_size_args, out_dir, write_csv
+from .common import agent_size_args, out_dir, read_table, write_csv
 
 QUICK = {"Lx": 30.0, "Ly": 120.0, "t_end": 30.0, "C0": [10.0, 100.0, 400.0], "seeds": 2}
 #: the paper's L_y and time in a narrower box (the fronts are planar on average)
@@ -50,20 +50,18 @@ FULL = {"Lx": 200.0, "Ly": 400.0, "t_end": 90.0, "C0": [10.0, 50.0, 100.0, 200.0
         "seeds": 3}  # fmt: skip
 
 
-def base_scene(Lx: float, Ly: float, t_end: float, C0: float = 100.0, D: float = 1.0):
-    """Table I parameters, the paper's line inoculum, a 1 µm nutrient grid, no pictures."""
-    return pdebact.load_scene("agents-line", overrides={
+def base_scene(Lx: float, Ly: float, t_end: float, C0: float = 100.0, D: float = 1.0,
+               k_c: float = 6.0, samples: int = 30, seed: int | None = None):  # fmt: skip
+    """Table I parameters (``k_c`` the consumption rate, 1/h), the paper's line inoculum, a 1 µm
+    nutrient grid, ``samples`` rows of observables, no pictures; ``seed`` the scene seed (default
+    the built-in scene's)."""
+    extra = {} if seed is None else {"scene.seed": seed}
+    return pdebact.load_scene("agents-line", overrides={**extra,
         "domain.Lx": Lx, "domain.Ly": Ly, "domain.nx": int(round(Lx)), "domain.ny": int(round(Ly)),
         "initial.n_cells": int(round(1.5 * Lx)), "initial.C0": C0,
-        "effects.nutrient_diffusion.D": D,
-        "scene.t_end": t_end, "output.every": t_end / 30, "output.png": False,
+        "effects.nutrient_diffusion.D": D, "effects.consumption.k_c": k_c,
+        "scene.t_end": t_end, "output.every": t_end / samples, "output.png": False,
     })  # fmt: skip
-
-
-def read_observables(path: Path) -> dict[str, np.ndarray]:
-    with open(path / "observables.csv") as fh:
-        rows = list(csv.DictReader(fh))
-    return {k: np.array([float(r[k]) for r in rows]) for k in rows[0]}
 
 
 def late_slope(t: np.ndarray, y: np.ndarray, frac: float) -> float:
@@ -127,7 +125,7 @@ def run(quick: bool = True, out=None, workers: int | None = None, size: str | No
     rows, curves = [], {}
     for p, C0 in enumerate(size["C0"]):
         ms = [m for m in res.members if m.point == p]
-        obs = [read_observables(m.path) for m in ms]
+        obs = [read_table(m.path / "observables.csv") for m in ms]
         meas = [member_measures(o, Lx, Ly) for o in obs]
         row = {"C0": C0, "n": len(ms)}
         for k in meas[0]:

@@ -4,8 +4,13 @@ from __future__ import annotations
 
 import argparse
 import csv
-from collections.abc import Sequence
+import shutil
+import time
+from collections.abc import Callable, Sequence
+from concurrent.futures import ProcessPoolExecutor, as_completed
 from pathlib import Path
+
+import numpy as np
 
 import pdebact
 
@@ -99,3 +104,69 @@ def write_csv(path: Path, rows: Sequence[dict]) -> Path:
         w.writeheader()
         w.writerows(rows)
     return path
+
+
+#: in a member folder of a long study: why it stopped (the study's tables count it as missing)
+FAILED = "failed.txt"
+
+
+def run_member(out: Path, make_scene: Callable[[], object]) -> tuple[float, str]:
+    """Run one member of a long study into ``out``, or go on with it: ``(wall s, status)``.
+
+    A folder with ``run.json`` is finished and skipped; one with `FAILED` failed
+    deterministically before (resuming would only repeat it); one with a checkpoint is resumed
+    (`pdebact.resume`); otherwise ``make_scene()`` is run. An exception other than an interrupt
+    is written to `FAILED` and reported in the status, so that the study goes on.
+    """
+    t0 = time.perf_counter()
+    failed = out / FAILED
+    try:
+        if (out / "run.json").is_file():
+            return 0.0, "done before"
+        if failed.is_file():
+            return 0.0, f"failed before: {failed.read_text().strip()}"
+        if (out / "checkpoint.npz").is_file():
+            pdebact.resume(out, progress=False)
+            return time.perf_counter() - t0, "resumed"
+        pdebact.run(make_scene(), out=out, progress=False, overwrite=True)
+        return time.perf_counter() - t0, "ran"
+    except pdebact.RunInterrupted as exc:
+        return time.perf_counter() - t0, f"interrupted: {exc}"
+    except Exception as exc:  # noqa: BLE001 - recorded, the study goes on
+        msg = f"{type(exc).__name__}: {exc}"
+        out.mkdir(parents=True, exist_ok=True)
+        failed.write_text(msg + "\n")
+        return time.perf_counter() - t0, f"failed: {msg}"
+
+
+def run_members(job: Callable, todo: Sequence[tuple], workers: int, where: Path) -> None:
+    """``job(*args)`` for every ``args`` of ``todo`` on ``workers`` processes (``job`` returns
+    ``(folder, wall s, status)``); one line per finished member, in the order they finish."""
+    print(f"{len(todo)} members into {where}", flush=True)
+    with ProcessPoolExecutor(max_workers=workers) as pool:
+        futs = [pool.submit(job, *a) for a in todo]
+        for f in as_completed(futs):
+            out, wall, status = f.result()
+            print(f"{time.strftime('%H:%M:%S')} {Path(out).name}: {status} ({wall:.0f} s)",
+                  flush=True)  # fmt: skip
+
+
+def collect_members(runs: Path, data: Path, pattern: str) -> int:
+    """Copy ``observables.csv`` and ``run.json`` of each finished member folder matching
+    ``pattern`` under ``runs`` into ``data`` as ``NAME.csv``, ``NAME.json``: the committed data
+    that the study's analysis reads."""
+    data.mkdir(parents=True, exist_ok=True)
+    n = 0
+    for d in sorted(runs.glob(pattern)):
+        if (d / "run.json").is_file():
+            shutil.copyfile(d / "observables.csv", data / f"{d.name}.csv")
+            shutil.copyfile(d / "run.json", data / f"{d.name}.json")
+            n += 1
+    return n
+
+
+def read_table(path: Path) -> dict[str, np.ndarray]:
+    """A CSV of numbers as one array per column."""
+    with open(path) as fh:
+        rows = list(csv.DictReader(fh))
+    return {k: np.array([float(r[k]) for r in rows]) for k in rows[0]}

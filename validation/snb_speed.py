@@ -35,19 +35,15 @@ from __future__ import annotations
 import argparse
 import csv
 import math
-import shutil
 import sys
-import time
-from concurrent.futures import ProcessPoolExecutor, as_completed
 from pathlib import Path
 from typing import NamedTuple
 
 import numpy as np
 
-from .common import HERE, PAPER
+from .common import HERE, PAPER, collect_members, read_table, run_member, run_members
 
 DATA = HERE / "data" / "snb_speed"
-FAILED = "failed.txt"  # in a member folder: why it stopped (the table counts it as missing)
 FIGURES = HERE / "figures"
 DX = 0.01
 LX = 5.0
@@ -168,57 +164,23 @@ def folder(runs: Path, series: str, C0: float, e: int) -> Path:
     return runs / f"{series}_C0={C0:g}_e{e:02d}"
 
 
-def _run_member(args) -> tuple[str, float, str]:
+def _run_member(series: str, C0: float, e: int, seed: int, runs: str) -> tuple[str, float, str]:
     import os
 
     os.environ.setdefault("NUMBA_NUM_THREADS", "1")
-    import pdebact
-
-    series, C0, e, seed, runs = args
     out = folder(Path(runs), series, C0, e)
-    t0 = time.perf_counter()
-    failed = out / FAILED
-    try:
-        if (out / "run.json").is_file():
-            return str(out), 0.0, "done before"
-        if failed.is_file():  # a deterministic failure: resuming would only repeat it
-            return str(out), 0.0, f"failed before: {failed.read_text().strip()}"
-        if (out / "checkpoint.npz").is_file():
-            pdebact.resume(out, progress=False)
-            return str(out), time.perf_counter() - t0, "resumed"
-        pdebact.run(member_scene(series, C0, seed), out=out, progress=False, overwrite=True)
-        return str(out), time.perf_counter() - t0, "ran"
-    except pdebact.RunInterrupted as exc:
-        return str(out), time.perf_counter() - t0, f"interrupted: {exc}"
-    except Exception as exc:  # noqa: BLE001 - recorded, the study goes on
-        msg = f"{type(exc).__name__}: {exc}"
-        out.mkdir(parents=True, exist_ok=True)
-        failed.write_text(msg + "\n")
-        return str(out), time.perf_counter() - t0, f"failed: {msg}"
+    return (str(out), *run_member(out, lambda: member_scene(series, C0, seed)))
 
 
 def run_all(runs: Path, workers: int, seeds: int | None, series_names=None) -> None:
     runs.mkdir(parents=True, exist_ok=True)
     todo = [(s, c, e, seed, str(runs)) for s, c, e, seed in members(seeds, series_names)]
-    print(f"{len(todo)} members into {runs}", flush=True)
-    with ProcessPoolExecutor(max_workers=workers) as pool:
-        futs = [pool.submit(_run_member, a) for a in todo]
-        for f in as_completed(futs):
-            out, wall, status = f.result()
-            print(f"{time.strftime('%H:%M:%S')} {Path(out).name}: {status} ({wall:.0f} s)",
-                  flush=True)  # fmt: skip
+    run_members(_run_member, todo, workers, runs)
 
 
 def collect(runs: Path, data: Path = DATA) -> int:
     """Copy each finished member's observables.csv (and run.json) into ``data``."""
-    data.mkdir(parents=True, exist_ok=True)
-    n = 0
-    for d in sorted(runs.glob("*_C0=*_e*")):
-        if (d / "run.json").is_file():
-            shutil.copyfile(d / "observables.csv", data / f"{d.name}.csv")
-            shutil.copyfile(d / "run.json", data / f"{d.name}.json")
-            n += 1
-    return n
+    return collect_members(runs, data, "*_C0=*_e*")
 
 
 def speed_of(t: np.ndarray, x: np.ndarray, third: int = 3) -> float:
@@ -229,12 +191,6 @@ def speed_of(t: np.ndarray, x: np.ndarray, third: int = 3) -> float:
     return float(np.polyfit(t[k], x[k], 1)[0])
 
 
-def read_member(path: Path) -> dict[str, np.ndarray]:
-    with open(path) as fh:
-        rows = list(csv.DictReader(fh))
-    return {k: np.array([float(r[k]) for r in rows]) for k in rows[0]}
-
-
 def table(data: Path = DATA) -> list[dict]:
     """One row per (series, C0): mean V, its standard error, V/v*, λ*·dx, member count."""
     from pdebact import theory
@@ -243,7 +199,7 @@ def table(data: Path = DATA) -> list[dict]:
     for p in sorted(data.glob("*_C0=*_e*.csv")):
         series, rest = p.stem.split("_C0=")
         C0 = float(rest.split("_e")[0])
-        o = read_member(p)
+        o = read_table(p)
         t, x = o["t"], o["front_position"]
         groups.setdefault((series, C0), []).append((speed_of(t, x), speed_of(t, x, third=2)))
     rows = []
@@ -281,7 +237,7 @@ def ensembles(data: Path = DATA) -> dict[tuple[str, float], list[dict[str, np.nd
     out: dict[tuple[str, float], list[dict[str, np.ndarray]]] = {}
     for p in sorted(data.glob("*_C0=*_e*.csv")):
         series, rest = p.stem.split("_C0=")
-        out.setdefault((series, float(rest.split("_e")[0])), []).append(read_member(p))
+        out.setdefault((series, float(rest.split("_e")[0])), []).append(read_table(p))
     return out
 
 

@@ -12,6 +12,7 @@ import numpy as np
 import pytest
 
 from validation import agents_diffusion, agents_nutrient, comparison
+from validation.common import read_table
 
 pytestmark = pytest.mark.slow
 
@@ -61,7 +62,7 @@ def test_grown_area_is_bounded_by_the_yield(nutrient):
     n0 = int(round(1.5 * size["Lx"]))
     a0 = n0 * (np.pi * 0.25 + 1.0)  # the inoculum: cells of length 1
     for m in members:
-        obs = agents_nutrient.read_observables(m)
+        obs = read_table(m / "observables.csv")
         consumed = obs["nutrient_total"][0] - obs["nutrient_total"][-1]
         grown = areas(m).sum() - a0
         assert 0 < grown <= Y * consumed * (1 + 1e-9), m.name
