@@ -47,7 +47,7 @@ DATA = HERE / "data" / "snb_speed"
 FIGURES = HERE / "figures"
 DX = 0.01
 LX = 5.0
-C0S = (16.0, 8.0, 4.0, 2.0, 1.0, 0.5, 0.25)  # cheapest first
+C0S = (16.0, 8.0, 4.0, 2.0, 1.0, 0.5, 0.25, 0.1)  # cheapest first
 NL_DX = 64.0 / 4096  # the paper's sNBNL grid
 NL_C0S = (8.0, 6.0, 4.0, 3.0, 2.0, 1.0)
 
