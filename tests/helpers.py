@@ -113,3 +113,27 @@ def run_notebook_cells(name: str, res, out) -> dict:
         else:
             os.environ["PDEBACT_VALIDATION_OUT"] = old
     return ns
+
+
+def warm_numba_caches() -> None:
+    """Compile the package's numba kernels once, in this process, so that the test workers
+    load them from numba's cache instead of each compiling them again (the cold compile of
+    the kernels is minutes of CPU on a fresh machine). Tiny runs of each built-in model kind
+    on the spectral layer, both time orders and both noise generators, and an agent colony."""
+    import pdebact
+
+    small = {"domain.nx": 8, "domain.ny": 16, "domain.Lx": 0.16, "domain.Ly": 0.32,
+             "initial.b": 0.1, "output.png": False}  # fmt: skip
+    for name in ("fisher-front", "snb-front", "snbnl-fingers"):
+        for order in (1, 2):
+            for gen in ("sequential", "keyed") if name != "fisher-front" else ("sequential",):
+                over = {**small, "solver.time_order": order, "solver.backend": "spectral"}
+                if name != "fisher-front":
+                    over["effects.noise.generator"] = gen
+                m = pdebact.build(pdebact.load_scene(name, overrides=over))
+                for _ in range(2):
+                    m.step(m.scene.dt)
+    agents = {"domain.Lx": 20.0, "domain.Ly": 40.0, "domain.nx": 20, "domain.ny": 40,
+              "initial.n_cells": 20, "output.png": False}  # fmt: skip
+    m = pdebact.build(pdebact.load_scene("agents-line", overrides=agents))
+    m.advance(0.2)
