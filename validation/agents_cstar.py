@@ -43,7 +43,6 @@ Run (hours on 2 cores; cheapest first within a pass)::
 
 from __future__ import annotations
 
-import argparse
 import math
 import sys
 from pathlib import Path
@@ -52,7 +51,15 @@ from typing import NamedTuple
 import numpy as np
 
 from .agents_nutrient import base_scene, member_measures
-from .common import HERE, collect_members, read_table, run_member, run_members, write_csv
+from .common import (
+    HERE,
+    collect_members,
+    read_table,
+    run_member,
+    run_members,
+    study_parser,
+    write_csv,
+)
 
 DATA = HERE / "data" / "agents_cstar"
 FIGURES = HERE / "figures"
@@ -333,13 +340,7 @@ def markdown(data: Path = DATA) -> str:
 
 
 def main(argv=None) -> None:
-    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--full", action="store_true", help="run (or resume) the members")
-    p.add_argument("--collect", action="store_true", help="copy finished members' data")
-    p.add_argument("--analyse", action="store_true", help="tables and figure from the data")
-    p.add_argument("--markdown", action="store_true", help="print the README tables")
-    p.add_argument("--runs", type=Path, default=Path("runs/agents_cstar"), help="member folders")
-    p.add_argument("--workers", type=int, default=2)
+    p = study_parser(__doc__.splitlines()[0], "runs/agents_cstar")
     p.add_argument("--seeds", type=int, default=SEEDS)
     p.add_argument("--groups", nargs="+", choices=[*SERIES, "rich"], default=None,
                    help="run only these groups (two commands may then share --runs)")  # fmt: skip

@@ -170,3 +170,17 @@ def read_table(path: Path) -> dict[str, np.ndarray]:
     with open(path) as fh:
         rows = list(csv.DictReader(fh))
     return {k: np.array([float(r[k]) for r in rows]) for k in rows[0]}
+
+
+def study_parser(description: str, runs: str) -> argparse.ArgumentParser:
+    """The arguments every long study shares: ``--full`` (run or resume the members),
+    ``--collect``, ``--analyse``, ``--markdown``, ``--runs`` (default ``runs``) and
+    ``--workers``."""
+    p = argparse.ArgumentParser(description=description)
+    p.add_argument("--full", action="store_true", help="run (or resume) the members")
+    p.add_argument("--collect", action="store_true", help="copy finished members' data")
+    p.add_argument("--analyse", action="store_true", help="tables and figures from the data")
+    p.add_argument("--markdown", action="store_true", help="print the README tables")
+    p.add_argument("--runs", type=Path, default=Path(runs), help="member folders")
+    p.add_argument("--workers", type=int, default=2)
+    return p

@@ -32,7 +32,6 @@ Run (hours on 2 cores; the order is cheapest first)::
 
 from __future__ import annotations
 
-import argparse
 import csv
 import math
 import sys
@@ -41,7 +40,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from .common import HERE, PAPER, collect_members, read_table, run_member, run_members
+from .common import HERE, PAPER, collect_members, read_table, run_member, run_members, study_parser
 
 DATA = HERE / "data" / "snb_speed"
 FIGURES = HERE / "figures"
@@ -522,13 +521,7 @@ def markdown(data: Path = DATA) -> str:
 
 
 def main(argv=None) -> None:
-    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--full", action="store_true", help="run (or resume) every member")
-    p.add_argument("--collect", action="store_true", help="copy finished members' data")
-    p.add_argument("--analyse", action="store_true", help="table and figure from the data")
-    p.add_argument("--markdown", action="store_true", help="print the README tables")
-    p.add_argument("--runs", type=Path, default=Path("runs/snb_speed"), help="member folders")
-    p.add_argument("--workers", type=int, default=2)
+    p = study_parser(__doc__.splitlines()[0], "runs/snb_speed")
     p.add_argument("--seeds", type=int, default=None, help="grow the noisy series to N seeds")
     p.add_argument("--series", nargs="+", choices=list(SERIES), default=None,
                    help="run only these series (two commands may then share --runs)")  # fmt: skip
