@@ -128,7 +128,8 @@ def snb_particle_number() -> float:
     return math.sqrt(p["gamma"] * p["C0"] * p["D_B"]) * p["Lx"] / p["mu"] ** 2
 
 
-def snb_scene(dx, dt, seed, nx=1, backend="spectral", tolerance=1e-10, method="auto"):
+def snb_scene(dx, dt, seed, nx=1, backend="spectral", tolerance=1e-10, method="auto",
+              time_order=1):  # fmt: skip
     """sNB (D = D_B: sFKPP) in a strip of width SNB['Lx'], ``nx`` columns, dy = dx."""
     p = SNB
     return pdebact.scene_from_dict({
@@ -142,7 +143,8 @@ def snb_scene(dx, dt, seed, nx=1, backend="spectral", tolerance=1e-10, method="a
             "noise": {"mu": p["mu"], "scaling": "continuum"},
         },
         "output": {"every": 1.0, "png": False},
-        "solver": {"backend": backend, "tolerance": tolerance, "method": method},
+        "solver": {"backend": backend, "tolerance": tolerance, "method": method,
+                   "time_order": time_order},
     })  # fmt: skip
 
 
@@ -162,7 +164,8 @@ def snb_member(dx, dt, seed, **solver) -> dict:
 def snb_ensemble(case: dict, seeds) -> tuple[dict, list[dict]]:
     """Mean ± SE of the members' speeds and their mean CPU time, for one setting."""
     members = [snb_member(case["dx"], case["dt"], s, nx=case["nx"], backend=case["backend"],
-                          tolerance=case["tolerance"], method=case.get("method", "auto"))
+                          tolerance=case["tolerance"], method=case.get("method", "auto"),
+                          time_order=case.get("time_order", 1))
                for s in seeds]  # fmt: skip
     v = np.array([m["speed"] for m in members])
     cpu = np.array([m["cpu"] for m in members])
@@ -254,6 +257,40 @@ def snb_front(quick: bool = True) -> list[dict]:
     ref_row.update({"mf_error_estimate": 0.0, "mf_speed": mf_ref,
                     "speed_over_vstar": ref["speed"] / v_star})  # fmt: skip
     rows.append(ref_row)
+    keys = list(dict.fromkeys(k for r in rows for k in r))
+    return [{k: r.get(k, float("nan")) for k in keys} for r in rows]
+
+
+#: the time-order comparison of the sNB ensemble speed: grid, steps, members, reference step
+SNB_ORDERS = {"dx": 0.01, "dts": (0.2, 0.1, 0.05, 0.025), "n": 48, "ref_dt": 0.0125}
+
+
+def snb_time_orders(plan: dict = SNB_ORDERS) -> list[dict]:
+    r"""The dt error of the sNB ensemble speed at ``solver.time_order`` 1 and 2 (strip of
+    `SNB`, one column, dx fixed): for each Δt both orders on the same seeds, so that their
+    members see the same noise draws and the difference of the orders is measured per member
+    (paired standard error); errors relative to a time_order = 2 ensemble at ``ref_dt`` (other
+    seeds). Rows: Δt, order, mean speed ± SE, error ± SE against the reference, and for
+    order 2 the paired difference to order 1 ± its SE."""
+    dx, n = plan["dx"], plan["n"]
+    ref, _ = snb_ensemble({"strategy": "orders reference", "backend": "spectral", "nx": 1,
+                           "tolerance": 1e-10, "dx": dx, "dt": plan["ref_dt"], "time_order": 2},
+                          range(7000, 7000 + n))  # fmt: skip
+    rows = []
+    for dt in plan["dts"]:
+        speeds = {}
+        for order in (1, 2):
+            case = {"strategy": f"order {order}", "backend": "spectral", "nx": 1,
+                    "tolerance": 1e-10, "dx": dx, "dt": dt, "time_order": order}  # fmt: skip
+            row, members = snb_ensemble(case, range(1000, 1000 + n))
+            speeds[order] = np.array([m["speed"] for m in members])
+            row.update(_errors(row, ref))
+            if order == 2:
+                d = (speeds[2] - speeds[1]) / ref["speed"]
+                se = float(d.std(ddof=1) / math.sqrt(d.size))
+                row.update({"paired_diff": float(d.mean()), "paired_diff_se": se})
+            rows.append(row)
+    rows.append({**ref, **_errors(ref, ref)})
     keys = list(dict.fromkeys(k for r in rows for k in r))
     return [{k: r.get(k, float("nan")) for k in keys} for r in rows]
 
@@ -533,5 +570,22 @@ def _report(res: dict) -> None:
 
 
 if __name__ == "__main__":
-    args = parser(__doc__.splitlines()[0]).parse_args()
-    _report(run(quick=not args.full, out=args.out))
+    p = parser(__doc__.splitlines()[0])
+    p.add_argument("--snb-orders", action="store_true",
+                   help="only the sNB ensemble speed at time_order 1 and 2")  # fmt: skip
+    args = p.parse_args()
+    if args.snb_orders:
+        rows = snb_time_orders()
+        write_csv(out_dir(args.out) / "work_precision_snb_orders.csv", rows)
+        for r in rows:
+            d = r["paired_diff"]
+            pair = (
+                ""
+                if math.isnan(d)
+                else (f"  order 2 − order 1 = {100 * d:+.2f} ± {100 * r['paired_diff_se']:.2f}%")
+            )
+            print(f"{r['strategy']:<16} dt={r['dt']:<7g} v={r['speed']:.5f} ± "
+                  f"{r['speed_se']:.5f}  error {100 * r['error']:+.2f} ± "
+                  f"{100 * r['error_se']:.2f}%{pair}")  # fmt: skip
+    else:
+        _report(run(quick=not args.full, out=args.out))
