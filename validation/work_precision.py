@@ -262,34 +262,26 @@ def snb_front(quick: bool = True) -> list[dict]:
 
 
 #: the time-order comparison of the sNB ensemble speed: grid, steps, members, reference step
-SNB_ORDERS = {"dx": 0.01, "dts": (0.2, 0.1, 0.05, 0.025), "n": 48, "ref_dt": 0.0125}
+SNB_ORDERS = {"dx": 0.01, "dts": (0.2, 0.1, 0.05, 0.025), "n": 192, "ref_dt": 0.0125}
 
 
 def snb_time_orders(plan: dict = SNB_ORDERS) -> list[dict]:
     r"""The dt error of the sNB ensemble speed at ``solver.time_order`` 1 and 2 (strip of
-    `SNB`, one column, dx fixed): for each Δt both orders on the same seeds, so that their
-    members see the same noise draws and the difference of the orders is measured per member
-    (paired standard error); errors relative to a time_order = 2 ensemble at ``ref_dt`` (other
-    seeds). Rows: Δt, order, mean speed ± SE, error ± SE against the reference, and for
-    order 2 the paired difference to order 1 ± its SE."""
+    `SNB`, one column, dx fixed): for each Δt an ensemble of ``plan['n']`` members per order,
+    errors ± the combined SE against a time_order = 2 ensemble at ``plan['ref_dt']`` (other
+    seeds). The two orders draw different noise for the same seed (order 2 keys its two half
+    steps by 2 × step and 2 × step + 1), so their ensembles are independent and compared by
+    their combined SE. Rows: strategy, Δt, order, mean speed ± SE, error ± SE."""
     dx, n = plan["dx"], plan["n"]
-    ref, _ = snb_ensemble({"strategy": "orders reference", "backend": "spectral", "nx": 1,
-                           "tolerance": 1e-10, "dx": dx, "dt": plan["ref_dt"], "time_order": 2},
-                          range(7000, 7000 + n))  # fmt: skip
+    base = {"backend": "spectral", "nx": 1, "tolerance": 1e-10, "dx": dx}
+    ref, _ = snb_ensemble({"strategy": "orders reference", **base, "dt": plan["ref_dt"],
+                           "time_order": 2}, range(7000, 7000 + n))  # fmt: skip
     rows = []
     for dt in plan["dts"]:
-        speeds = {}
         for order in (1, 2):
-            case = {"strategy": f"order {order}", "backend": "spectral", "nx": 1,
-                    "tolerance": 1e-10, "dx": dx, "dt": dt, "time_order": order}  # fmt: skip
-            row, members = snb_ensemble(case, range(1000, 1000 + n))
-            speeds[order] = np.array([m["speed"] for m in members])
-            row.update(_errors(row, ref))
-            if order == 2:
-                d = (speeds[2] - speeds[1]) / ref["speed"]
-                se = float(d.std(ddof=1) / math.sqrt(d.size))
-                row.update({"paired_diff": float(d.mean()), "paired_diff_se": se})
-            rows.append(row)
+            case = {"strategy": f"order {order}", **base, "dt": dt, "time_order": order}
+            row, _ = snb_ensemble(case, range(1000, 1000 + n))
+            rows.append({**row, **_errors(row, ref)})
     rows.append({**ref, **_errors(ref, ref)})
     keys = list(dict.fromkeys(k for r in rows for k in r))
     return [{k: r.get(k, float("nan")) for k in keys} for r in rows]
@@ -578,14 +570,8 @@ if __name__ == "__main__":
         rows = snb_time_orders()
         write_csv(out_dir(args.out) / "work_precision_snb_orders.csv", rows)
         for r in rows:
-            d = r["paired_diff"]
-            pair = (
-                ""
-                if math.isnan(d)
-                else (f"  order 2 − order 1 = {100 * d:+.2f} ± {100 * r['paired_diff_se']:.2f}%")
-            )
             print(f"{r['strategy']:<16} dt={r['dt']:<7g} v={r['speed']:.5f} ± "
                   f"{r['speed_se']:.5f}  error {100 * r['error']:+.2f} ± "
-                  f"{100 * r['error_se']:.2f}%{pair}")  # fmt: skip
+                  f"{100 * r['error_se']:.2f}%")  # fmt: skip
     else:
         _report(run(quick=not args.full, out=args.out))
