@@ -57,6 +57,7 @@ from .common import (
     read_table,
     run_member,
     run_members,
+    run_study,
     study_parser,
     write_csv,
 )
@@ -345,14 +346,13 @@ def main(argv=None) -> None:
     p.add_argument("--groups", nargs="+", choices=[*SERIES, "rich"], default=None,
                    help="run only these groups (two commands may then share --runs)")  # fmt: skip
     a = p.parse_args(argv)
-    if a.full:
-        run_all(a.runs, a.workers, a.seeds, a.groups)
-    if a.collect:
-        print(f"collected {collect(a.runs)} members into {DATA}")
-    if a.analyse:
-        analyse()
-    if a.markdown:
-        print(markdown())
+    run_study(
+        a,
+        lambda: run_all(a.runs, a.workers, a.seeds, a.groups),
+        lambda: f"collected {collect(a.runs)} members into {DATA}",
+        analyse,
+        markdown,
+    )
 
 
 if __name__ == "__main__":

@@ -184,3 +184,22 @@ def study_parser(description: str, runs: str) -> argparse.ArgumentParser:
     p.add_argument("--runs", type=Path, default=Path(runs), help="member folders")
     p.add_argument("--workers", type=int, default=2)
     return p
+
+
+def run_study(
+    args: argparse.Namespace,
+    run: Callable[[], None],
+    collect: Callable[[], str],
+    analyse: Callable[[], object],
+    markdown: Callable[[], str],
+) -> None:
+    """What the `study_parser` flags ask, in their order: run the members, collect their data
+    (``collect()`` returns the line to print), analyse it, print the README tables."""
+    if args.full:
+        run()
+    if args.collect:
+        print(collect())
+    if args.analyse:
+        analyse()
+    if args.markdown:
+        print(markdown())

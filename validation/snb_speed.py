@@ -40,7 +40,16 @@ from typing import NamedTuple
 
 import numpy as np
 
-from .common import HERE, PAPER, collect_members, read_table, run_member, run_members, study_parser
+from .common import (
+    HERE,
+    PAPER,
+    collect_members,
+    read_table,
+    run_member,
+    run_members,
+    run_study,
+    study_parser,
+)
 
 DATA = HERE / "data" / "snb_speed"
 FIGURES = HERE / "figures"
@@ -526,15 +535,16 @@ def main(argv=None) -> None:
     p.add_argument("--series", nargs="+", choices=list(SERIES), default=None,
                    help="run only these series (two commands may then share --runs)")  # fmt: skip
     a = p.parse_args(argv)
-    if a.full:
-        run_all(a.runs, a.workers, a.seeds, a.series)
-    if a.collect:
-        print(f"collected {collect(a.runs)} members into {DATA}")
-        print(f"kept {snapshots(a.runs)} snapshot panels in {DATA / 'snapshots.npz'}")
-    if a.analyse:
-        analyse()
-    if a.markdown:
-        print(markdown())
+    run_study(
+        a,
+        lambda: run_all(a.runs, a.workers, a.seeds, a.series),
+        lambda: (
+            f"collected {collect(a.runs)} members into {DATA}\n"
+            f"kept {snapshots(a.runs)} snapshot panels in {DATA / 'snapshots.npz'}"
+        ),
+        analyse,
+        markdown,
+    )
 
 
 if __name__ == "__main__":
