@@ -261,28 +261,38 @@ def snb_front(quick: bool = True) -> list[dict]:
     return [{k: r.get(k, float("nan")) for k in keys} for r in rows]
 
 
-#: the time-order comparison of the sNB ensemble speed: grid, steps, members, reference step
-SNB_ORDERS = {"dx": 0.01, "dts": (0.2, 0.1, 0.05, 0.025), "n": 192, "ref_dt": 0.0125}
+#: the time-order comparison of the sNB ensemble speed: grid, steps, members, the reference
+#: step at that grid and the finer grid of the study's reference (`snb_plan`, full)
+SNB_ORDERS = {"dx": 0.01, "dts": (0.2, 0.1, 0.05, 0.025), "n": 192, "ref_dt": 0.0125,
+              "fine_dx": 0.0025}  # fmt: skip
 
 
 def snb_time_orders(plan: dict = SNB_ORDERS) -> list[dict]:
     r"""The dt error of the sNB ensemble speed at ``solver.time_order`` 1 and 2 (strip of
-    `SNB`, one column, dx fixed): for each Δt an ensemble of ``plan['n']`` members per order,
-    errors ± the combined SE against a time_order = 2 ensemble at ``plan['ref_dt']`` (other
-    seeds). The two orders draw different noise for the same seed (order 2 keys its two half
-    steps by 2 × step and 2 × step + 1), so their ensembles are independent and compared by
-    their combined SE. Rows: strategy, Δt, order, mean speed ± SE, error ± SE."""
-    dx, n = plan["dx"], plan["n"]
-    base = {"backend": "spectral", "nx": 1, "tolerance": 1e-10, "dx": dx}
-    ref, _ = snb_ensemble({"strategy": "orders reference", **base, "dt": plan["ref_dt"],
-                           "time_order": 2}, range(7000, 7000 + n))  # fmt: skip
+    `SNB`, one column): for each Δt an ensemble of ``plan['n']`` members per order at
+    ``plan['dx']``; ``error`` against a time_order = 2 ensemble at ``plan['ref_dt']`` on the
+    same grid (the dt error alone), ``total_error`` against one at ``plan['ref_dt']`` on the
+    grid ``plan['fine_dx']`` (dx and dt errors together, as the study's "1%" settings), each ±
+    the combined SE. The references use other seeds. The two orders draw different noise for
+    the same seed (order 2 keys its two half steps by 2 × step and 2 × step + 1), so their
+    ensembles are independent and compared by their combined SE."""
+    n = plan["n"]
+    base = {"backend": "spectral", "nx": 1, "tolerance": 1e-10}
+    refs = {}
+    for name, dx, first in (("orders", plan["dx"], 7000), ("fine", plan["fine_dx"], 9000)):
+        case = {"strategy": f"{name} reference", **base, "dx": dx, "dt": plan["ref_dt"],
+                "time_order": 2}  # fmt: skip
+        refs[name], _ = snb_ensemble(case, range(first, first + n))
+    ref, fine = refs["orders"], refs["fine"]
     rows = []
     for dt in plan["dts"]:
         for order in (1, 2):
-            case = {"strategy": f"order {order}", **base, "dt": dt, "time_order": order}
+            case = {"strategy": f"order {order}", **base, "dx": plan["dx"], "dt": dt,
+                    "time_order": order}  # fmt: skip
             row, _ = snb_ensemble(case, range(1000, 1000 + n))
-            rows.append({**row, **_errors(row, ref)})
-    rows.append({**ref, **_errors(ref, ref)})
+            rows.append({**row, **_errors(row, ref), **_errors(row, fine, "total_")})
+    rows.append({**ref, **_errors(ref, ref), **_errors(ref, fine, "total_")})
+    rows.append({**fine, **_errors(fine, ref), **_errors(fine, fine, "total_")})
     keys = list(dict.fromkeys(k for r in rows for k in r))
     return [{k: r.get(k, float("nan")) for k in keys} for r in rows]
 
@@ -570,8 +580,9 @@ if __name__ == "__main__":
         rows = snb_time_orders()
         write_csv(out_dir(args.out) / "work_precision_snb_orders.csv", rows)
         for r in rows:
-            print(f"{r['strategy']:<16} dt={r['dt']:<7g} v={r['speed']:.5f} ± "
-                  f"{r['speed_se']:.5f}  error {100 * r['error']:+.2f} ± "
-                  f"{100 * r['error_se']:.2f}%")  # fmt: skip
+            print(f"{r['strategy']:<16} dx={r['dx']:<7g} dt={r['dt']:<7g} v={r['speed']:.5f} "
+                  f"± {r['speed_se']:.5f}  dt error {100 * r['error']:+.2f} ± "
+                  f"{100 * r['error_se']:.2f}%  total {100 * r['total_error']:+.2f} ± "
+                  f"{100 * r['total_error_se']:.2f}%  CPU {r['cpu_s']:.3g} s")  # fmt: skip
     else:
         _report(run(quick=not args.full, out=args.out))
