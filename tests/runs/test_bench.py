@@ -47,3 +47,28 @@ def test_cli_bench_takes_the_subset_options(tmp_path, capsys):
     lines = out.read_text().splitlines()
     assert len(lines) == 2 and ",spectral,256," in lines[1]
     assert "sNB" in capsys.readouterr().out
+
+
+def test_both_time_orders_are_timed_side_by_side():
+    from pdebact.runs.bench import time_interleaved
+
+    rows = time_interleaved("NB", 16, ("spectral", "fipy"), steps=1, orders=(1, 2))
+    assert [(r["time_order"], r["backend"]) for r in rows] == [
+        (1, "spectral"), (1, "fipy"), (2, "spectral"), (2, "fipy")]  # fmt: skip
+    s1, f1, s2, f2 = rows
+    # FiPy against the spectral layer of the same order; each against its own layer's order 1
+    assert math.isclose(f2["ratio_to_spectral"], f2["s_per_step"] / s2["s_per_step"])
+    assert math.isclose(s2["ratio_to_order1"], s2["s_per_step"] / s1["s_per_step"])
+    assert math.isclose(f2["ratio_to_order1"], f2["s_per_step"] / f1["s_per_step"])
+    assert s1["ratio_to_order1"] == 1.0 and f1["ratio_to_spectral"] > 0
+
+
+def test_cli_bench_takes_the_time_orders(tmp_path):
+    from pdebact.cli import main
+
+    out = tmp_path / "orders.csv"
+    argv = ["bench", "--sizes", "16", "--models", "sNB", "--backends", "spectral", "--steps",
+            "1", "--no-agents", "--time-orders", "1", "2", "--out", str(out)]  # fmt: skip
+    assert main(argv) == 0
+    lines = out.read_text().splitlines()
+    assert len(lines) == 3 and "time_order" in lines[0]
