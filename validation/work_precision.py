@@ -56,7 +56,9 @@ which is checked) after a short horizon.
 
 For each part, the script prints the cheapest setting that reaches 1% and 0.1%.
 
-Run: ``python -m validation.work_precision --quick`` (≈ 70 s of CPU) or ``--full`` (≈ 6 min).
+Run: ``python -m validation.work_precision --quick`` (≈ 70 s of CPU) or ``--full`` (≈ 6 min);
+``--snb-orders`` runs only the sNB ensembles at ``solver.time_order`` 1 and 2 (`snb_time_orders`,
+192 members per case, ≈ 15 min).
 """
 
 from __future__ import annotations
