@@ -675,6 +675,11 @@ class SpectralEquation:
           max σ ≤ `jacobi_below_constant` (1, constant Γ) or `jacobi_below_variable` (4,
           variable Γ): a CG iteration then costs ~2.5× less than one with a transform, which
           does not save enough iterations there (measured, 256² and 1024², tolerance 1e-10).
+          Not for constant Γ where the per-row preconditioner applies (`row_preconditioner`,
+          the "lines" transform): its sink ā_j per row leaves only the variation of k along x
+          to CG, which on a front takes 1-2 iterations at any σ, where Jacobi took 8-17 at
+          σ_max = 0.2-1 (NB and sNB fronts at 512², D = 0.1, dx = 0.02, dt = 2e-4 … 1e-3:
+          1.4-2.3× the step time).
         - ``"spectral"``: the exact solve of the constant operator
           P = ā + dt Γ̄ (L_x + L_y), ā = mean of 1 + dt k, Γ̄ = max Γ_f (Γ if constant).
         - ``"blend"`` (variable Γ): z = S P⁻¹ S r + (1 − θ) r / diag(A) with
@@ -701,7 +706,13 @@ class SpectralEquation:
         theta = None
         if kind == "auto":
             limit = self.jacobi_below_constant if sig is None else self.jacobi_below_variable
-            if sig_max <= limit:
+            rows = (
+                sig is None
+                and not np.isscalar(diag)
+                and self.row_preconditioner
+                and self._constant.supports_rows
+            )
+            if sig_max <= limit and not rows:
                 kind = "jacobi"
             elif sig is None:
                 kind = "spectral"

@@ -147,7 +147,26 @@ def test_variable_sink_equals_fipy(grid, pc, D):
     )
     check_against_fipy(grid, eq, F, ref, tol)
     if pc == "auto" and grid.nx > 1:
-        assert eq.last_preconditioner == ("spectral" if D > 0.1 else "jacobi")
+        # close to diagonal (σ_max ≈ 0.3) Jacobi, unless the per-row preconditioner applies
+        rows = eq._constant.supports_rows
+        assert eq.last_preconditioner == ("spectral" if D > 0.1 or rows else "jacobi")
+
+
+def test_a_planar_front_takes_the_row_preconditioner_where_jacobi_needs_many_iterations():
+    """The nutrient ahead of a front planar along y, close to diagonal (σ_max = 0.8): the
+    per-row sink of the "spectral" preconditioner leaves CG nothing but round-off, Jacobi
+    iterates on the front's y profile (why "auto" does not take Jacobi there)."""
+    grid = fvm.rectangle(2.56, 5.12, 128, 256)
+    y = np.repeat(grid.y_centres(), grid.nx)
+    k = 1.0 - np.tanh(20.0 * (y - 1.5))  # γ ρ_B, planar
+    c = 1.0 - 0.5 * (1.0 - np.tanh(20.0 * (y - 1.5)))
+    its = {}
+    for pc in ("auto", "jacobi"):
+        eq = SpectralEquation(grid, 0.1, sink=lambda: k, tolerance=1e-10, preconditioner=pc)
+        eq.solve(c, 8e-4)  # σ_max = 4 D dt/dx² = 0.8
+        its[pc] = (eq.last_preconditioner, eq.last_iterations)
+    assert its["auto"][0] == "spectral" and its["auto"][1] <= 2
+    assert its["jacobi"][1] >= 4 * its["auto"][1]
 
 
 @pytest.mark.parametrize("pc", ["auto", "jacobi", "spectral", "blend"])
