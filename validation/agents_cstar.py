@@ -181,9 +181,10 @@ def fit_above_threshold(C0, V, se) -> dict[str, float]:
     r"""Fit V = α (1 − C*/C0)^{3/4} to the points above C* only.
 
     The formula gives V = 0 at and below C*, where colonies still creep, and the paper applies
-    it only above. So for each split of the sorted C0 into the points below and the (at least
-    three) points above, the law is fitted to the points above with C* bounded to lie between
-    the largest point below and the smallest above; the split with the smallest reduced χ²
+    it only above. So for each split of the sorted C0 into the points below and the points
+    above (at least three distinct C0; points of equal C0 stay on one side), the law is fitted
+    to the points above with C* bounded to lie between the largest point below and the
+    smallest above; the split with the smallest reduced χ²
     (residuals in units of the seeds' standard errors where every point has one, else plain) is
     kept. Returns α, C*, their standard errors (scaled by the residuals when unweighted), the
     number of points used, the smallest C0 used, the largest absolute residual and the reduced
@@ -198,7 +199,11 @@ def fit_above_threshold(C0, V, se) -> dict[str, float]:
             "points": 0, "C0_min": math.nan, "max_residual": math.nan,
             "reduced_chi2": math.inf}  # fmt: skip
     for k in range(C0.size - 2):
+        if k and C0[k] == C0[k - 1]:
+            continue  # a split between equal C0 (pooled points) is no split
         c, v, s = C0[k:], V[k:], se[k:]
+        if np.unique(c).size < 3:
+            break  # two parameters need three distinct C0 above the threshold
         weighted = bool(np.all(np.isfinite(s) & (s > 0)))
         lo = float(C0[k - 1]) if k else 0.0
         try:
@@ -232,6 +237,19 @@ def fits(rows: list[dict]) -> list[dict]:
         f = fit_above_threshold([r["C0"] for r in rs], [r["speed"] for r in rs],
                                 [r["speed_se"] for r in rs])  # fmt: skip
         out.append({"k_c": k_c, **f, "cstar_over_kc": f["cstar"] / k_c})
+    return out
+
+
+def collapse_fit(rows: list[dict]) -> dict[str, float]:
+    """The law fitted to every member's point at once against x = C0/k_c (the variable that
+    alone sets the dynamics where c ≫ 1): V = α (1 − x*/x)^{3/4} above x* = C*/k_c
+    (`fit_above_threshold`), and what x* gives for Table I's k_c and for k_c = 24 /h."""
+    x = [r["C0_over_kc"] for r in rows]
+    f = fit_above_threshold(x, [r["speed"] for r in rows], [r["speed_se"] for r in rows])
+    out = {"xstar": f.pop("cstar"), "xstar_se": f.pop("cstar_se"), **f}
+    out["x_min"] = out.pop("C0_min")
+    for k_c in (KC_PAPER, 24.0):
+        out[f"cstar_at_kc{k_c:g}"] = out["xstar"] * k_c
     return out
 
 
@@ -302,6 +320,8 @@ def analyse(data: Path = DATA, figures: Path = FIGURES) -> list[dict]:
     p = partners(rows)
     if p:
         write_csv(data / "partners.csv", p)
+    cf = collapse_fit(rows)
+    write_csv(data / "collapse.csv", [cf])
     plot(rows, f, data, figures / "agents_cstar.png")
     for r in rows:
         print(f"k_c={r['k_c']:<4g} C0={r['C0']:<5g} n={r['n']} V={r['speed']:.3g} ± "
@@ -315,6 +335,11 @@ def analyse(data: Path = DATA, figures: Path = FIGURES) -> list[dict]:
     for r in p:
         print(f"C0/k_c = {r['C0_over_kc']:g}: {r['runs']}: V {r['V_min']:.3g} … "
               f"{r['V_max']:.3g} (spread {100 * r['spread']:.1f}%)")  # fmt: skip
+    print(
+        f"all k_c against C0/k_c: C*/k_c = {cf['xstar']:.4g} ± {cf['xstar_se']:.2g} h "
+        f"(C* = {cf['cstar_at_kc6']:.3g} at k_c = 6, {cf['cstar_at_kc24']:.3g} at 24), "
+        f"α = {cf['alpha']:.3g} ± {cf['alpha_se']:.2g} µm/h from {cf['points']} points"
+    )
     return rows
 
 
@@ -337,6 +362,11 @@ def markdown(data: Path = DATA) -> str:
         out.append(f"| {f['k_c']:g} | {_pm(f['cstar'], f['cstar_se'])} | "
                    f"{f['cstar_over_kc']:.3g} | {_pm(f['alpha'], f['alpha_se'])} | "
                    f"{f['points']} ({f['C0_min']:g}) | {f['max_residual']:.2g} |")  # fmt: skip
+    cf = collapse_fit(rows)
+    out.append(f"| all, against C0/k_c | {cf['cstar_at_kc6']:.3g} (k_c = 6), "
+               f"{cf['cstar_at_kc24']:.3g} (k_c = 24) | {_pm(cf['xstar'], cf['xstar_se'])} | "
+               f"{_pm(cf['alpha'], cf['alpha_se'])} | {cf['points']} (C0/k_c ≥ "
+               f"{cf['x_min']:.3g}) | {cf['max_residual']:.2g} |")  # fmt: skip
     return "\n".join(out)
 
 

@@ -62,3 +62,29 @@ def test_members_keep_their_fronts_off_the_seam_and_run_the_partners_first():
     # the richer plates get the taller box
     assert agents_cstar.box_height(6.0, 100.0) == 600.0
     assert agents_cstar.box_height(6.0, 200.0) == 1000.0
+
+
+def test_pooled_points_of_equal_C0_are_never_split_and_need_three_distinct_values():
+    # the law at x = 10, 20, 40 (twice each, as partners are) and a creep at x = 4: the fit
+    # uses the three distinct values above x* = 8; three copies of one x alone are no fit
+    x = np.repeat([4.0, 10.0, 20.0, 40.0], 2)
+    V = agents_cstar.vstar_law(x, 4.0, 8.0)
+    V[:2] = [0.1, 0.11]
+    f = agents_cstar.fit_above_threshold(x, V, np.full(x.size, np.nan))
+    assert f["points"] == 6 and f["C0_min"] == 10.0
+    assert f["cstar"] == pytest.approx(8.0, rel=1e-6)
+    assert agents_cstar.fit_above_threshold([16.7] * 3, [3.0, 3.1, 2.9], [0.1] * 3)["points"] == 0
+
+
+def test_collapse_fit_gives_cstar_in_proportion_to_kc():
+    # speeds that depend on C0/k_c only, with x* = C*/k_c = 8 h: C* = 48 at k_c = 6, 192 at 24
+    rows = []
+    for k_c in (6.0, 24.0):
+        for x in (4.0, 12.0, 16.0, 30.0):
+            v = 0.1 if x < 8.0 else float(agents_cstar.vstar_law(np.array([x]), 4.5, 8.0)[0])
+            rows.append({"k_c": k_c, "C0": x * k_c, "C0_over_kc": x, "speed": v,
+                         "speed_se": 0.05})  # fmt: skip
+    cf = agents_cstar.collapse_fit(rows)
+    assert cf["xstar"] == pytest.approx(8.0, rel=1e-6) and cf["x_min"] == 12.0
+    assert cf["cstar_at_kc6"] == pytest.approx(48.0, rel=1e-6)
+    assert cf["cstar_at_kc24"] == pytest.approx(192.0, rel=1e-6)
