@@ -20,6 +20,15 @@ def test_work_precision_quick(tmp_path):
         assert (tmp_path / f"work_precision{name}{suffix}").is_file()
     from pdebact import theory
 
+    # NB: FiPy solves the same equations; on the one-column strip both layers solve directly
+    # (the tolerance does not enter), so the speeds agree to round-off (measured 2e-14)
+    nb = res["nb"]
+    spec = {(r["dx"], r["dt"]): r["speed"] for r in nb if r["backend"] == "spectral"}
+    fipy_nb = [r for r in nb if r["backend"] == "fipy"]
+    assert len({r["tolerance"] for r in fipy_nb}) == 2
+    for r in fipy_nb:
+        assert r["speed"] == pytest.approx(spec[(r["dx"], r["dt"])], rel=1e-9)
+        assert r["cpu_s"] > 0
     snb = res["snb"]
     ref = next(r for r in snb if r["strategy"] == "reference")
     grid = {(r["dx"], r["dt"]): r for r in snb if r["strategy"].startswith("spectral, 1")}
