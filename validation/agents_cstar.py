@@ -294,6 +294,11 @@ def plot(rows: list[dict], fit_rows: list[dict], data: Path, path: Path) -> None
             cc = np.linspace(f["cstar"] * 1.0001, c0.max(), 200)
             a.plot(cc, vstar_law(cc, f["alpha"], f["cstar"]), "-", color=col, lw=0.9,
                    label=f"fit above C*: C* = {f['cstar']:.3g} ± {f['cstar_se']:.2g}")  # fmt: skip
+    cf = collapse_fit(rows)
+    if math.isfinite(cf["xstar"]):
+        xs = np.linspace(cf["xstar"] * 1.0001, max(r["C0_over_kc"] for r in rows), 200)
+        label = f"fit above x*: C*/k_c = {cf['xstar']:.3g} ± {cf['xstar_se']:.2g} h"
+        b.plot(xs, vstar_law(xs, cf["alpha"], cf["xstar"]), "k-", lw=0.9, label=label)
     a.axvline(192.0, color="k", ls=":", lw=0.8, label="paper's C* = 192")
     a.set(xlabel="C0", ylabel="V at t k_div = 9 (µm/h)", title="speed against C0 (Fig. 2b)")
     b.set(xlabel="C0 / k_c (h)", ylabel="V (µm/h)", title="against C0/k_c: one curve if C* ∝ k_c")
