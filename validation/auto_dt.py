@@ -20,15 +20,19 @@ What it showed (``validation/data/auto_dt/table.csv``): the first-order step has
 :math:`K_1` = 0.23–0.53 over the whole range, nearly independent of C0 and of the grid, largest at
 :math:`D = D_B`; the second-order step's error is far smaller but its constant is not universal:
 :math:`K_2` ≈ 0.0013 at :math:`D = D_B`, 0.02–0.13 at :math:`D/D_B = 20`, 0.4–3.7 at the paper's
-200, growing as C0 falls, and there the fitted order is 1.8 (order reduction by the stiff
-nutrient diffusion). So the rule takes, per order, the worst-case law over the measured cases,
-error ≤ A (γC0Δt)^q (`constants`), and `pdebact.scene.schema.auto_dt` sets
+200, growing as C0 falls, and there the fitted order is 1.8. That is not an order reduction
+that lasts while the nutrient's D Δt/Δy² ≫ 1: the observed order rises from 1.6 (γC0Δt =
+0.1–0.2) through 1.94 (0.0125, D Δt/Δy² = 12) to 2.0 (`order_approach`); the measured steps lie
+in the pre-asymptotic range of the error. So the rule takes, per order, the worst-case law over
+the measured cases, error ≤ A (γC0Δt)^q (`constants`), and `pdebact.scene.schema.auto_dt` sets
 :math:`\gamma C_0\Delta t = (\text{tol}/A)^{1/q}`, tol = ``solver.dt_tolerance`` (relative to
 C0). At the paper's parameters it is conservative by a factor 1–2 (order 1) and up to 10
 (order 2 at C0 = 4). ``tests/validation/test_auto_dt_data.py`` recomputes the committed table and
 the law from the committed data and checks that the scene's constants are these.
 
-Run: ``python -m validation.auto_dt`` (≈ 3 min of one core; writes ``validation/data/auto_dt/``).
+Run: ``python -m validation.auto_dt`` (≈ 3 min of one core; writes ``validation/data/auto_dt/``);
+``--order-approach`` (≈ 1 min) follows the second order's observed order at D/D_B = 200,
+C0 = 0.25 down to D Δt/Δy² < 1 (`order_approach`, ``order_approach.csv``).
 """
 
 from __future__ import annotations
@@ -99,6 +103,27 @@ def measure() -> list[dict]:
     return rows
 
 
+def order_approach(ratio: float = 200.0, C0: float = 0.25, levels: int = 10) -> list[dict]:
+    """The second-order step's error at D/D_B = ``ratio`` and ``C0`` (the case of the smallest
+    fitted order) for γC0Δt = 0.2/2^k, k < ``levels``, down to where D Δt/Δy² < 1, against a
+    reference at Δτ = 5/2^16 (checked against 5/2^15), with the observed order between
+    successive steps: is the order below 2 a reduction by the stiff nutrient diffusion that
+    lasts while D Δt/Δy² ≫ 1, or a pre-asymptotic range of larger steps?"""
+    ref = column(ratio, C0, TAU / 2**16, 2)
+    check = float(np.abs(column(ratio, C0, TAU / 2**15, 2) - ref).max())
+    dy = LAM_DY / math.sqrt(GAMMA * C0 / D_B)
+    rows, prev = [], None
+    for k in range(levels):
+        dtau = 0.2 / 2**k
+        err = float(np.abs(column(ratio, C0, dtau, 2) - ref).max())
+        stiff = ratio * D_B * dtau / (GAMMA * C0) / dy**2
+        rows.append({"gamma_C0_dt": dtau, "D_dt_over_dy2": stiff, "error": err, "K": err / dtau**2,
+                     "observed_order": math.log2(prev / err) if prev else math.nan,
+                     "reference_check": check})  # fmt: skip
+        prev = err
+    return rows
+
+
 def constants(rows: list[dict]) -> dict[int, tuple[float, float]]:
     """The rule's error law per order, ``(A, q)`` with error ≤ A (γC0Δt)^q over every measured
     case: q the least fitted order (rounded down to 0.05), A the largest error/(γC0Δt)^q
@@ -152,7 +177,16 @@ def _write(path: Path, rows: list[dict]) -> None:
 def main(argv: list[str] | None = None) -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--analyse", action="store_true", help="only the table, from the data")
+    p.add_argument("--order-approach", action="store_true", help="only `order_approach`")
     args = p.parse_args(argv)
+    if args.order_approach:
+        rows = order_approach()
+        _write(DATA / "order_approach.csv", rows)
+        for r in rows:
+            print(f"γC0Δt = {r['gamma_C0_dt']:.3g}  DΔt/Δy² = {r['D_dt_over_dy2']:.3g}  "
+                  f"error {r['error']:.3e}  K = {r['K']:.3g}  "
+                  f"order {r['observed_order']:.2f}")  # fmt: skip
+        return
     rows = read_rows() if args.analyse else measure()
     if not args.analyse:
         _write(DATA / "errors.csv", rows)
