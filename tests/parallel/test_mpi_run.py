@@ -343,6 +343,22 @@ def test_partitioned_run_does_not_depend_on_the_ranks(tmp_path, petsc):
 
 
 @pytest.mark.slow
+def test_partitioned_second_order_noisy_run_equals_the_serial_one(tmp_path, petsc):
+    """sNB at solver.time_order = 2 (noise half steps keyed by 2 × step and 2 × step + 1, the
+    nutrient by MPRK22) on 2 ranks against the serial FiPy run with the same keyed noise."""
+    run = ["run", *SMALL, "--set", "scene.t_end=2", "--set", "solver.time_order=2"]
+    _run(petsc, 2, tmp_path / "p2", *run, "--solver", "petsc")
+    serial = ["--set", 'solver.backend="fipy"', "--set", 'effects.noise.generator="keyed"']
+    _run(petsc, 0, tmp_path / "s", *run, *serial)
+    rb2, c2, _ = _fields(tmp_path / "p2")
+    rb, c, _ = _fields(tmp_path / "s")
+    np.testing.assert_allclose(rb2, rb, rtol=0, atol=1e-8)  # CG to 1e-10, as above
+    np.testing.assert_allclose(c2, c, rtol=0, atol=1e-8)
+    stats = json.loads((tmp_path / "p2" / "run.json").read_text())["solver"]["stats"]
+    assert stats["c"]["positivity_fallbacks"] > 0  # the noisy nutrient took MPRK22
+
+
+@pytest.mark.slow
 def test_partitioned_resume_continues_bit_for_bit(tmp_path, petsc):
     """A P = 2 run to t = 1.5, extended to 3 by `pdebact resume` on 2 ranks, equals a P = 2 run
     to 3 bit for bit; resumed on 1 rank instead, it agrees to the solver tolerance."""
@@ -371,11 +387,13 @@ def test_partitioned_resume_continues_bit_for_bit(tmp_path, petsc):
 
 
 @pytest.mark.slow
-def test_partitioned_mean_field_lu_run(tmp_path, petsc):
-    """NB without noise: PETSc's LU on 2 ranks against SciPy's LU in one process."""
+@pytest.mark.parametrize("order", [1, 2])
+def test_partitioned_mean_field_lu_run(tmp_path, petsc, order):
+    """NB without noise: PETSc's LU on 2 ranks against SciPy's LU in one process, at both time
+    orders (the second order's stages, fall-backs and restores run on the ranks' blocks)."""
     base = ["run", "fisher-front", "--set", "domain.ny=60", "--set", "domain.Ly=3",
             "--set", "scene.t_end=4", "--set", "output.every=1", "--set", "output.png=false",
-            "--no-progress"]  # fmt: skip
+            "--set", f"solver.time_order={order}", "--no-progress"]  # fmt: skip
     _run(petsc, 2, tmp_path / "p2", *base, "--solver", "petsc")
     _run(petsc, 0, tmp_path / "s", *base, "--solver", "fipy")
     rb2, c2, _ = _fields(tmp_path / "p2")
