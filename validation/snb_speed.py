@@ -98,6 +98,8 @@ SERIES = {
     "snbnl": Series(True, PAPER["D"], True, NL_C0S, 2, dx=NL_DX),
     # the paper's plate width L = 32 at one C0: does the width matter?
     "snb32": Series(True, PAPER["D"], False, (4.0,), 1, Lx=32.0, grow=False),
+    # Fig. stats (a) on the paper's L = 10 (N = 1000 at dx = 0.01): σ_h(t) with four seeds
+    "snb10": Series(True, PAPER["D"], False, (16.0, 4.0, 1.0), 4, Lx=10.0, grow=False),
     # the other noise convention: σ per unit area, ∝ 1/√(cell area) per cell
     "snbc": Series(True, PAPER["D"], False, (4.0, 1.0), 2, scaling="continuum", grow=False),
 }
@@ -236,7 +238,7 @@ def write_table(rows: list[dict], path: Path) -> None:
 
 MARKS = {"snb": ("s", "sNB, D = 0.1", "C0"), "nb": ("o", "NB (no noise), D = 0.1", "C1"),
          "ddb": ("^", "sNB, D = D_B", "C2"), "snbnl": ("D", "sNBNL, D = 0.1", "C3"),
-         "snb32": ("x", "sNB, L_x = 32", "C4"),
+         "snb32": ("x", "sNB, L_x = 32", "C4"), "snb10": ("P", "sNB, L_x = 10", "C6"),
          "snbc": ("v", "sNB, continuum noise", "C5")}  # fmt: skip
 
 
