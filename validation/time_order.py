@@ -35,7 +35,8 @@ and ``table.csv`` (per target and code: Δt, CPU s per unit of model time, and i
 ``validation/data/time_order/``, tested), and ``time_order.png`` (cost against error).
 
 Run: ``python -m validation.time_order --peer --fipy --out validation/data/time_order/dx0.02``
-(512², ≈ 15 min of CPU) and the same with ``--dx 0.01 --out …/dx0.01``; ``--plot`` redraws the
+(512², 6–8 min of one core beside one other job; 30 min on a loaded machine) and the same with
+``--dx 0.01 --out …/dx0.01``; ``--plot`` redraws the
 figure from the committed data.
 """
 
