@@ -54,6 +54,7 @@ from .agents_nutrient import base_scene, member_measures
 from .common import (
     HERE,
     collect_members,
+    plus_minus,
     read_table,
     run_member,
     run_members,
@@ -348,30 +349,26 @@ def analyse(data: Path = DATA, figures: Path = FIGURES) -> list[dict]:
     return rows
 
 
-def _pm(v: float, se: float, digits: int = 3) -> str:
-    return f"{v:.{digits}g}" if math.isnan(se) else f"{v:.{digits}g} ± {se:.2g}"
-
-
 def markdown(data: Path = DATA) -> str:
     """The tables of ``validation/README.md`` from the committed data."""
     rows = table(data)
     out = ["| k_c (1/h) | C0 | C0/k_c (h) | seeds | V (µm/h) | σ_f (µm) | cells at 90 h |",
            "|---|---|---|---|---|---|---|"]  # fmt: skip
     for r in rows:
-        out.append(f"| {r['k_c']:g} | {r['C0']:g} | {r['C0_over_kc']:.3g} | {r['n']} | "
-                   f"{_pm(r['speed'], r['speed_se'])} | {_pm(r['roughness'], r['roughness_se'])} "
-                   f"| {r['n_cells']:.0f} |")  # fmt: skip
+        v, sf = plus_minus(r["speed"], r["speed_se"]), plus_minus(r["roughness"], r["roughness_se"])
+        out.append(f"| {r['k_c']:g} | {r['C0']:g} | {r['C0_over_kc']:.3g} | {r['n']} | {v} | "
+                   f"{sf} | {r['n_cells']:.0f} |")  # fmt: skip
     out += ["", "| k_c (1/h) | C* | C*/k_c (h) | α (µm/h) | points (C0 ≥) | largest residual |",
             "|---|---|---|---|---|---|"]  # fmt: skip
     for f in fits(rows):
-        out.append(f"| {f['k_c']:g} | {_pm(f['cstar'], f['cstar_se'])} | "
-                   f"{f['cstar_over_kc']:.3g} | {_pm(f['alpha'], f['alpha_se'])} | "
+        out.append(f"| {f['k_c']:g} | {plus_minus(f['cstar'], f['cstar_se'])} | "
+                   f"{f['cstar_over_kc']:.3g} | {plus_minus(f['alpha'], f['alpha_se'])} | "
                    f"{f['points']} ({f['C0_min']:g}) | {f['max_residual']:.2g} |")  # fmt: skip
     cf = collapse_fit(rows)
+    xs, al = plus_minus(cf["xstar"], cf["xstar_se"]), plus_minus(cf["alpha"], cf["alpha_se"])
     out.append(f"| all, against C0/k_c | {cf['cstar_at_kc6']:.3g} (k_c = 6), "
-               f"{cf['cstar_at_kc24']:.3g} (k_c = 24) | {_pm(cf['xstar'], cf['xstar_se'])} | "
-               f"{_pm(cf['alpha'], cf['alpha_se'])} | {cf['points']} (C0/k_c ≥ "
-               f"{cf['x_min']:.3g}) | {cf['max_residual']:.2g} |")  # fmt: skip
+               f"{cf['cstar_at_kc24']:.3g} (k_c = 24) | {xs} | {al} | {cf['points']} "
+               f"(C0/k_c ≥ {cf['x_min']:.3g}) | {cf['max_residual']:.2g} |")  # fmt: skip
     return "\n".join(out)
 
 

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import csv
+import math
 import shutil
 import time
 from collections.abc import Callable, Sequence
@@ -163,6 +164,12 @@ def collect_members(runs: Path, data: Path, pattern: str) -> int:
             shutil.copyfile(d / "run.json", data / f"{d.name}.json")
             n += 1
     return n
+
+
+def plus_minus(value: float, se: float, fmt: str = ".3g", se_fmt: str = ".2g") -> str:
+    """``value ± se`` for a README table, or ``value`` alone where the SE is NaN (one member)."""
+    v = format(value, fmt)
+    return v if math.isnan(se) else f"{v} ± {format(se, se_fmt)}"
 
 
 def read_table(path: Path) -> dict[str, np.ndarray]:

@@ -44,6 +44,7 @@ from .common import (
     HERE,
     PAPER,
     collect_members,
+    plus_minus,
     read_table,
     run_member,
     run_members,
@@ -503,10 +504,6 @@ def analyse(data: Path = DATA, figures: Path = FIGURES) -> list[dict]:
     return rows
 
 
-def _pm(v: float, se: float, digits: int = 3) -> str:
-    return f"{v:.{digits}f}" if math.isnan(se) else f"{v:.{digits}f} ± {se:.{digits}f}"
-
-
 def markdown(data: Path = DATA) -> str:
     """The tables of ``validation/README.md`` from the committed data: V/v* per series and C0
     (mean ± SE over members, member count), and σ_h at the end with β per noisy series."""
@@ -519,13 +516,17 @@ def markdown(data: Path = DATA) -> str:
         cells = []
         for s_ in series:
             r = by.get((s_, C0))
-            cells.append("" if r is None else
-                         f"{_pm(r['V_over_vstar'], r['V_over_vstar_se'])} ({r['n']})")  # fmt: skip
+            if r is None:
+                cells.append("")
+            else:
+                v = plus_minus(r["V_over_vstar"], r["V_over_vstar_se"], ".3f", ".3f")
+                cells.append(f"{v} ({r['n']})")
         out.append(f"| {C0:g} | " + " | ".join(cells) + " |")
     out += ["", "| series | C0 | members | σ_h at the end | σ_h C0^(1/3) | β (second half) |",
             "|---|---|---|---|---|---|"]  # fmt: skip
     for r in rough:
-        sig, beta = _pm(r["sigma_end"], r["sigma_end_se"]), _pm(r["beta"], r["beta_se"], 2)
+        sig = plus_minus(r["sigma_end"], r["sigma_end_se"], ".3f", ".3f")
+        beta = plus_minus(r["beta"], r["beta_se"], ".2f", ".2f")
         out.append(f"| {r['series']} | {r['C0']:g} | {r['n']} | {sig} | "
                    f"{r['sigma_end_c13']:.3f} | {beta} |")  # fmt: skip
     return "\n".join(out)
