@@ -68,6 +68,12 @@ same implicit solves:
    followed by the same clip, restore of Σf and fix-up record;
 4. **reaction** over Δt/2, exact; 5. **noise** over Δt/2 (keyed by 2 × step + 1).
 
+Without noise and window, step 4 of one step and step 2 of the next are one exact reaction over
+Δt (the reaction's flow is a semigroup), so step 4 is deferred and taken with the next step's
+step 2, or applied when the fields are read (`ContinuumModel._settle`: the properties
+``rho_b``, ``c`` and ``output_state`` do): between two outputs one exact reaction per step,
+not two; the results are those of the separate half steps to round-off.
+
 Why this scheme. Each sub-flow is second order (the reaction exact; SDIRK2, MPRK22 and the
 midpoint rule of local error O(Δt³)) and the composition is symmetric, so the step is second
 order (tests: the observed order on a strip, the exact reaction, the exact amplification factors
@@ -399,6 +405,9 @@ class ContinuumModel(ContinuumOutputs):
         #: time_order = 2: steps whose diffusion of c / ρ_B was MPRK22 (`_mprk22`)
         self.positivity_fallbacks = 0
         self.bacteria_fallbacks = 0
+        #: time_order = 2, mean field: the reaction time still owed to the fields (the last
+        #: half step, merged into the next step's first unless the state is read first)
+        self._tail = 0.0
         self._diffusivity = {
             f: next((t.coeff for t in spec.terms[f] if isinstance(t, Diffusion)), 0.0)
             for f in ("c", "rho_b")
@@ -479,11 +488,13 @@ class ContinuumModel(ContinuumOutputs):
         Partitioned: gathered from all ranks onto every rank, so every rank must ask (a
         collective); `output_state` gathers onto rank 0 only.
         """
+        self._settle()
         return self._whole(self._rb)
 
     @property
     def c(self) -> np.ndarray:
         """Nutrient concentration of the whole grid, flat in FiPy order (a copy; see `rho_b`)."""
+        self._settle()
         return self._whole(self._cc)
 
     def _whole(self, f: np.ndarray) -> np.ndarray:
@@ -494,6 +505,7 @@ class ContinuumModel(ContinuumOutputs):
     def output_state(self) -> ContinuumModel | FieldState | None:
         """What the writers read: the model itself, or, partitioned, a `FieldState` gathered on
         rank 0 (None on the other ranks). Collective when partitioned."""
+        self._settle()
         if not self.block.partitioned:
             return self
         n = self.grid.n_cells
@@ -515,6 +527,7 @@ class ContinuumModel(ContinuumOutputs):
         if self.block.partitioned:
             rho_b, c = rho_b[self.block.gids], c[self.block.gids]
         self._rb, self._cc = rho_b, c
+        self._tail = 0.0  # these are the state at t
 
     def checkpoint_arrays(self) -> dict[str, np.ndarray] | None:
         """The full state as plain arrays (no pickle): fields, time, step count, RNG state.
@@ -597,8 +610,11 @@ class ContinuumModel(ContinuumOutputs):
     def step(self, dt: float) -> None:
         """Advance the fields by one step of length ``dt`` (order in the module docstring)."""
         if self.time_order == 2:
+            # mean field without a window: nothing comes between one step's last reaction half
+            # step and the next one's first, so the last waits to be merged with it
+            defer = self.noise_sigma is None and self.window is None
             self._noise(0.5 * dt, 2 * self.steps)
-            self._strang(dt)
+            self._strang(dt, defer)
             self._noise(0.5 * dt, 2 * self.steps + 1)
         else:
             self._noise(dt, self.steps)
@@ -654,13 +670,16 @@ class ContinuumModel(ContinuumOutputs):
                 kernels.scale(rb_new, target / total)
             self._rb = rb_new
 
-    def _strang(self, dt: float) -> None:
+    def _strang(self, dt: float, defer: bool = False) -> None:
         r"""The deterministic part of the second-order step: reaction over dt/2 (exact), diffusion
         over dt (SDIRK2, or MPRK22 for a nutrient SDIRK2 could make negative; c first, so that
         NBNL's ρ_B stages can take c at their times as their weight), reaction over dt/2 (module
-        docstring, "Second order")."""
-        if self.gamma > 0:
-            kernels.logistic_transfer(self._rb, self._cc, 0.5 * dt * self.gamma)
+        docstring, "Second order"). With ``defer`` the last reaction half step is left owed
+        (``_tail``): the next step's first takes it along, or `_settle` applies it when the
+        fields are read."""
+        if self.gamma > 0:  # with the previous step's deferred half step, if any
+            tau, self._tail = 0.5 * dt + self._tail, 0.0
+            kernels.logistic_transfer(self._rb, self._cc, tau * self.gamma)
         c_old = c_new = self._cc
         if "c" in self.equations:
             if self.noise_sigma is not None:  # noise leaves grid-scale spikes in c: see _mprk22
@@ -676,7 +695,17 @@ class ContinuumModel(ContinuumOutputs):
             self._midpoint("rho_b", self._rb, dt, weight)
         self._cc = c_new
         if self.gamma > 0:
-            kernels.logistic_transfer(self._rb, self._cc, 0.5 * dt * self.gamma)
+            if defer:
+                self._tail = 0.5 * dt
+            else:
+                kernels.logistic_transfer(self._rb, self._cc, 0.5 * dt * self.gamma)
+
+    def _settle(self) -> None:
+        """Apply the reaction time still owed to the fields (a deferred last half step of
+        `_strang`), so that they are the state at ``t``: every read of the fields does."""
+        if self._tail:
+            kernels.logistic_transfer(self._rb, self._cc, self._tail * self.gamma)
+            self._tail = 0.0
 
     def _sdirk2(self, name: str, f: np.ndarray, dt: float, fallback=False) -> np.ndarray:
         r"""Diffuse ``f`` over ``dt`` by the two-stage L-stable SDIRK2 (γ = 1 − 1/√2):

@@ -315,3 +315,47 @@ def test_rough_nutrient_falls_back_to_mprk22_which_is_non_negative(backend):
     u1 = np.linalg.solve(np.eye(n * n) - GAMMA_S * dt * L, f)
     u2 = np.linalg.solve(np.eye(n * n) - GAMMA_S * dt * L, f + (1 + math.sqrt(2)) * (u1 - f))
     assert u2.min() < -1e-3
+
+
+@pytest.mark.parametrize("nonlinear", [False, True])
+def test_merged_reaction_half_steps_equal_the_separate_ones(nonlinear, monkeypatch):
+    """Mean field: a step's last reaction half step is taken with the next step's first (one
+    exact reaction over dt: the flow is a semigroup) unless the fields are read in between. A
+    model read after every step (each read settles the owed half step) and one read only at
+    the end agree to round-off; the unread one makes one reaction call per step, plus one."""
+    from pdebact.solvers import kernels
+
+    calls = []
+    real = kernels.logistic_transfer
+
+    def counted(rb, cc, rate_tau):
+        calls.append(rate_tau)
+        real(rb, cc, rate_tau)
+
+    sc = _strip(2, 0.05, t_end=1.0, nonlinear=nonlinear)
+    read, lazy = pdebact.build(sc), pdebact.build(sc)
+    for _ in range(20):
+        read.step(0.05)
+        read.rho_b  # noqa: B018 - the read settles the owed half step
+    monkeypatch.setattr(kernels, "logistic_transfer", counted)
+    for _ in range(20):
+        lazy.step(0.05)
+    assert len(calls) == 20 and calls[0] == pytest.approx(0.025 * sc.effects.growth.gamma)
+    assert calls[1] == pytest.approx(0.05 * sc.effects.growth.gamma)
+    rb, c = lazy.rho_b, lazy.c  # settles: one more call
+    assert len(calls) == 21 and lazy.rho_b.tolist() == rb.tolist()  # a second read is a no-op
+    np.testing.assert_allclose(rb, read.rho_b, rtol=1e-12, atol=1e-15)
+    np.testing.assert_allclose(c, read.c, rtol=1e-12, atol=1e-15)
+    assert lazy.t == pytest.approx(read.t)
+
+
+def test_noisy_steps_do_not_defer_the_reaction():
+    # the noise half steps sit between the reactions of two steps: nothing may be merged
+    sc = small_scene(
+        {"nutrient_diffusion": {"D": 0.1}, "bacteria_diffusion": {"D_B": 5e-3},
+         "growth": {"gamma": 1.0}, "noise": {"mu": 0.05}},
+        n=16, C0=1.0, **{"solver.time_order": 2},
+    )  # fmt: skip
+    m = pdebact.build(sc)
+    m.step(sc.dt)
+    assert m._tail == 0.0
