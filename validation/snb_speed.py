@@ -374,15 +374,22 @@ def snapshots(runs: Path, data: Path = DATA, pixel: float = 0.02) -> int:
     """Keep the final ρ_B/ρ of member 0 of each panel of the paper's Fig. snapshot
     (`SNAPSHOT_ROWS`) as ``snapshots.npz`` in ``data``: the rows of the window from half a unit
     below the lowest to half a unit above the highest front height, block-averaged to cells of
-    about ``pixel`` and stored as 8-bit fractions (the picture is drawn from this file)."""
+    about ``pixel`` and stored as 8-bit fractions (the picture is drawn from this file). Panels
+    whose member-0 folder is not under ``runs`` with its fields (or holds only the collected
+    data) keep what ``snapshots.npz`` already had. Returns the number of panels rebuilt."""
     import pdebact
     from pdebact.models import observables as obs
 
+    path = data / "snapshots.npz"
     arrays = {}
+    if path.is_file():
+        with np.load(path) as old:
+            arrays = {k: old[k] for k in old.files}
+    rebuilt = 0
     for panels in SNAPSHOT_ROWS.values():
         for series, C0 in panels:
             d = folder(runs, series, C0, 0)
-            if not (d / "run.json").is_file():
+            if not ((d / "run.json").is_file() and (d / "scene.toml").is_file()):
                 continue
             run = pdebact.open_run(d)
             u = run.frames[-1].fields["u"]
@@ -401,9 +408,10 @@ def snapshots(runs: Path, data: Path = DATA, pixel: float = 0.02) -> int:
             top = y0 + (j0 + crop.shape[0] * k) * dy
             t = run.observables["t"][-1]
             arrays[key + "_extent"] = np.array([0.0, dom["Lx"], y0 + j0 * dy, top, t])
-    if arrays:
-        np.savez_compressed(data / "snapshots.npz", **arrays)
-    return sum(1 for key in arrays if not key.endswith("_extent"))
+            rebuilt += 1
+    if rebuilt:
+        np.savez_compressed(path, **arrays)
+    return rebuilt
 
 
 def plot_snapshots(data: Path, path: Path) -> None:
@@ -543,7 +551,7 @@ def main(argv=None) -> None:
         lambda: run_all(a.runs, a.workers, a.seeds, a.series),
         lambda: (
             f"collected {collect(a.runs)} members into {DATA}\n"
-            f"kept {snapshots(a.runs)} snapshot panels in {DATA / 'snapshots.npz'}"
+            f"rebuilt {snapshots(a.runs)} snapshot panels in {DATA / 'snapshots.npz'}"
         ),
         analyse,
         markdown,
