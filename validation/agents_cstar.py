@@ -13,7 +13,9 @@ so C* should be proportional to k_c (up to the layer where c ≲ 1, thinner the 
 A paper whose consumption per unit area were 4× the package's (for example a sink deposited
 without dividing by the grid-cell area on a 2 µm grid; the paper states neither its grid nor its
 deposit) would then see C* ≈ 4 × 52 ≈ 200, and over its C0 range (≤ 400 = 2 C*) a speed still
-rising. This study decides that by running it:
+rising. This study decides that by running it (what it showed, with the data: the speeds
+collapse against C0/k_c, C*/k_c ≈ 11.6 h, so C* ≈ 69 at Table I's k_c and the paper's 192
+needs ≈ 2.8× its consumption; `validation/README.md`):
 
 - ``kc24``: k_c = 24 /h at the paper's C0 = 100 … 400;
 - ``kc6``: Table I's k_c = 6 /h at C0 = 25 … 100, the scaling partners (same k_c/C0) of ``kc24``;
