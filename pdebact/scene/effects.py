@@ -163,8 +163,8 @@ class Mechanics(Effect):
     :math:`F = E d_0^{1/2} h^{3/2}` between the closest points of the axes (overlap h),
     :math:`\dot{\bm r} = \bm F/(\zeta l)`, :math:`\omega = 12\tau/(\zeta l^3)`; stabilised
     explicit (Runge–Kutta–Chebyshev) steps whose estimated position error per step, as an RMS
-    over the moving cells, stays below ``tolerance`` × d0 (`particles.motion`). These are the defaults of
-    `particles.CellParams` too (a test checks that they agree).
+    over the moving cells, stays below ``tolerance`` × d0 (`particles.motion`). These are the
+    defaults of `particles.CellParams` too (a test checks that they agree).
     """
 
     name = "mechanics"
