@@ -677,9 +677,8 @@ class SpectralEquation:
           does not save enough iterations there (measured, 256² and 1024², tolerance 1e-10).
           Not for constant Γ where the per-row preconditioner applies (`row_preconditioner`,
           the "lines" transform): its sink ā_j per row leaves only the variation of k along x
-          to CG, which on a front takes 1-2 iterations at any σ, where Jacobi took 8-17 at
-          σ_max = 0.2-1 (NB and sNB fronts at 512², D = 0.1, dx = 0.02, dt = 2e-4 … 1e-3:
-          1.4-2.3× the step time).
+          to CG, a few iterations on a front at any σ, fewer than Jacobi needs there even at
+          σ_max ≤ 1 (README, Performance; tested on a planar front).
         - ``"spectral"``: the exact solve of the constant operator
           P = ā + dt Γ̄ (L_x + L_y), ā = mean of 1 + dt k, Γ̄ = max Γ_f (Γ if constant).
         - ``"blend"`` (variable Γ): z = S P⁻¹ S r + (1 − θ) r / diag(A) with
