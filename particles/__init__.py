@@ -31,7 +31,16 @@ from .grid import (
     interpolate_reference,
 )
 from .growth import divide, grow, grow_lengths, grow_lengths_reference, growth_rate, monod
-from .motion import RelaxInfo, relax, relax_reference, rkc_coefficients, rkc_stages, velocities
+from .motion import (
+    RelaxInfo,
+    chatter_after_division,
+    no_chatter,
+    relax,
+    relax_reference,
+    rkc_coefficients,
+    rkc_stages,
+    velocities,
+)
 from .neighbours import brute_force_pairs, cell_list_pairs
 from .params import CellParams
 from .state import Box, CellState
@@ -45,6 +54,7 @@ __all__ = [
     "bilinear_weights",
     "brute_force_pairs",
     "cell_list_pairs",
+    "chatter_after_division",
     "contact_forces",
     "contact_forces_reference",
     "contact_stiffness",
@@ -60,6 +70,7 @@ __all__ = [
     "interpolate",
     "interpolate_reference",
     "monod",
+    "no_chatter",
     "relax",
     "relax_reference",
     "rkc_coefficients",

@@ -76,7 +76,10 @@ reversal; without one the cap grows by ``CAP_GROWTH`` = 1.2 per step and is drop
 allows ``max_move d0``. The cap holds at every stage, a capped cell's motion does not enter the
 error estimate or the ``max_move`` bound, and a cap never falls below ``CAP_FLOOR`` × the
 tolerance. The cell thus converges onto the switching orientation (the Filippov sliding
-solution of the discontinuous dynamics) instead of oscillating around it.
+solution of the discontinuous dynamics) instead of oscillating around it. The caps outlive a
+call when the caller passes them back (``chatter``): in a grown colony most cells sit on a
+switch, and a call that starts with none capped finds them again only through rejected steps
+of ~1e-6 h at the start of every call (README, Performance).
 
 Neighbour list
 --------------
@@ -112,6 +115,8 @@ from .state import Box, CellState
 
 __all__ = [
     "RelaxInfo",
+    "chatter_after_division",
+    "no_chatter",
     "relax",
     "relax_reference",
     "rkc_coefficients",
@@ -422,6 +427,34 @@ def _place(S, i, dx, dy, dth, Lx, Ly):
 
 
 @numba.njit(cache=True)
+def _bracket(S, i, etol, r0):
+    """Bracket the switch of cell i if its torque (force) reversed within the step: a switching
+    point lies within the orientations (positions) its stages visited, so its rotation
+    (displacement) per step is capped at half that range, or at half its cap if that is
+    smaller; never below ``CAP_FLOOR`` × the tolerance. Only an accepted step brackets: the
+    stages of a step that crosses a switch by more than the tolerance carry no sign information
+    (the force is discontinuous), and a cell capped on such a range is not brought onto its
+    switch (tried: the sandwiched rod of the tests then stays tilted)."""
+    tip = S[_HALF, i] + r0
+    if S[_FLIP, i] > 0.0:
+        cap = S[_CAP, i]
+        exc = S[_EXC, i]
+        if cap < 0.0 or exc < cap:
+            cap = 0.5 * exc
+        else:
+            cap *= 0.5
+        S[_CAP, i] = max(cap, CAP_FLOOR * etol / tip)
+    if S[_FLIPV, i] > 0.0:
+        capv = S[_CAPV, i]
+        exc = S[_EXCV, i]
+        if capv < 0.0 or exc < capv:
+            capv = 0.5 * exc
+        else:
+            capv *= 0.5
+        S[_CAPV, i] = max(capv, CAP_FLOOR * etol)
+
+
+@numba.njit(cache=True)
 def _moving(held, act, idle):
     """Split the cells into those that move (``act``) and held ones (``idle``), each in order."""
     m = 0
@@ -439,14 +472,16 @@ def _moving(held, act, idle):
 @numba.njit(cache=True)
 def _relax_kernel(
     x, y, theta, length, held, n, Lx, Ly, d0, E, zeta, tol, max_move, skin, t_span, max_steps,
-    dt0, nchunk,
+    dt0, nchunk, chat,
 ):  # fmt: skip
     """Integrate the overdamped mechanics of cells ``0..n-1`` in place (module docstring).
 
-    Cells with ``held > 0`` do not move (they push the others). Works on bin-sorted copies
-    (re-sorted at every neighbour-list rebuild) and writes the result back in the original
-    order. Returns ``(t, n_steps, n_evals, n_rejected, n_rebuilds, max_overlap, final_overlap,
-    dt_min, dt_max, max_stages, limits, dt_next)``.
+    Cells with ``held > 0`` do not move (they push the others). ``chat`` (shape (2, n)) holds
+    each cell's chatter caps (rotation, rad; displacement, µm; negative: none) at the start and
+    receives them at the end. Works on bin-sorted copies (re-sorted at every neighbour-list
+    rebuild) and writes the result back in the original order. Returns ``(t, n_steps, n_evals,
+    n_rejected, n_rebuilds, max_overlap, final_overlap, dt_min, dt_max, max_stages, limits,
+    dt_next)``.
     """
     r0 = 0.5 * d0
     step = max_move * d0
@@ -467,8 +502,8 @@ def _relax_kernel(
         S[_UY, i] = np.sin(theta[i])
         S[_HALF, i] = 0.5 * length[i]
         S[_ILEFF, i] = 1.0 / max(length[i], d0)
-        S[_CAP, i] = -1.0
-        S[_CAPV, i] = -1.0
+        S[_CAP, i] = chat[0, i]
+        S[_CAPV, i] = chat[1, i]
         perm[i] = i
         if length[i] > lmax:
             lmax = length[i]
@@ -715,24 +750,7 @@ def _relax_kernel(
                 S[_Y0, i] = S[_WY, i]
                 dc = S[_WTH, i] - S[_TH0, i]
                 S[_TH0, i] = S[_WTH, i]
-                if S[_FLIP, i] > 0.0:
-                    # the torque reversed within the step: a switching point lies within the
-                    # orientations the stages visited; bracket it (halve the allowed rotation)
-                    cap = S[_CAP, i]
-                    exc = S[_EXC, i]
-                    if cap < 0.0 or exc < cap:
-                        cap = 0.5 * exc
-                    else:
-                        cap *= 0.5
-                    S[_CAP, i] = max(cap, CAP_FLOOR * etol / (S[_HALF, i] + r0))
-                if S[_FLIPV, i] > 0.0:
-                    capv = S[_CAPV, i]
-                    exc = S[_EXCV, i]
-                    if capv < 0.0 or exc < capv:
-                        capv = 0.5 * exc
-                    else:
-                        capv *= 0.5
-                    S[_CAPV, i] = max(capv, CAP_FLOOR * etol)
+                _bracket(S, i, etol, r0)
                 ax = S[_AX, i] + cx
                 ay = S[_AY, i] + cy
                 ath = S[_ATH, i] + dc
@@ -771,6 +789,8 @@ def _relax_kernel(
         x[i] = S[_X0, a]
         y[i] = S[_Y0, a]
         theta[i] = S[_TH0, a]
+        chat[0, i] = S[_CAP, a]
+        chat[1, i] = S[_CAPV, a]
     if dt_min == np.inf:
         dt_min = 0.0
     return (t, n_steps, n_evals, n_rejected, n_rebuilds, hmax_all, hmax, dt_min, dt_max, s_most,
@@ -817,6 +837,7 @@ def relax(
     held: np.ndarray | None = None,
     dt0: float | None = None,
     threads: int | None = None,
+    chatter: np.ndarray | None = None,
 ) -> tuple[CellState, RelaxInfo]:
     """Integrate the overdamped mechanics over ``t_span`` hours by error-controlled RKC2 steps.
 
@@ -846,6 +867,13 @@ def relax(
         for bit. Default 1 (serial): on a machine shared with other jobs the two barriers per
         force evaluation wait for descheduled threads and two threads were several times
         slower than one (README, Performance).
+    chatter : ndarray, shape (2, n), optional
+        The cells' chatter caps (module docstring; row 0 the rotation cap in rad, row 1 the
+        displacement cap in µm, negative for none), read at the start and overwritten with
+        their values at the end, in the caller's order. Pass the array of the previous call
+        (with new cells set to -1) so that a cell held on its closest-point switch stays
+        bracketed from one call to the next instead of being found again by a rejected step.
+        Default: no cell capped, nothing returned.
 
     Returns
     -------
@@ -862,10 +890,11 @@ def relax(
     if n == 0 or t_span == 0 or ms <= 0:
         return state, RelaxInfo(0.0, 0, 0, 0, 0, 0.0, 0.0, 0.0, 0.0)
     skin = _check_box(state, params, box)
+    chat = _check_chatter(chatter, n)
     out = _relax_kernel(
         state._x, state._y, state._theta, state._length, hold, n, box.Lx, box.Ly, params.d0,
         params.E, params.zeta, params.tolerance, params.max_move, skin, float(t_span), ms,
-        _check_dt0(dt0), _chunks(threads, n),
+        _check_dt0(dt0), _chunks(threads, n), chat,
     )  # fmt: skip
     return state, _info(out)
 
@@ -877,6 +906,56 @@ def _chunks(threads, n: int) -> int:
     if not (isinstance(threads, int) and threads >= 1):
         raise ValueError(f"threads must be an int >= 1, got {threads!r}")
     return threads
+
+
+def no_chatter(n: int) -> np.ndarray:
+    """Chatter caps of ``n`` cells none of which is capped (the ``chatter`` argument of
+    :func:`relax`)."""
+    return np.full((2, int(n)), -1.0)
+
+
+def chatter_after_division(
+    chatter: np.ndarray, ids_before: np.ndarray, state: CellState
+) -> np.ndarray:
+    """The chatter caps of ``state`` after :func:`particles.divide` (or any step that keeps the
+    slots of surviving cells and appends new ones).
+
+    A slot that still holds the cell it held before (same id) keeps its caps; a daughter, in
+    its mother's slot or appended, starts uncapped: its contacts are new.
+
+    Parameters
+    ----------
+    chatter : ndarray, shape (2, m)
+        The caps of the ``m`` cells before the division.
+    ids_before : ndarray of int, shape (m,)
+        Their ids before the division.
+    state : CellState
+        The cells after it (``state.n >= m``).
+    """
+    m = ids_before.size
+    if chatter.shape != (2, m) or state.n < m:
+        raise ValueError(f"chatter of shape {chatter.shape} for {m} cells before, {state.n} after")
+    out = no_chatter(state.n)
+    keep = np.flatnonzero(state.id[:m] == ids_before)
+    out[:, keep] = chatter[:, keep]
+    return out
+
+
+def _check_chatter(chatter, n: int) -> np.ndarray:
+    """The chatter caps as the kernel's (2, n) float64 array (a fresh one of -1 when None)."""
+    if chatter is None:
+        return no_chatter(n)
+    if not (
+        isinstance(chatter, np.ndarray)
+        and chatter.shape == (2, n)
+        and chatter.dtype == np.float64
+        and chatter.flags.c_contiguous
+        and chatter.flags.writeable
+    ):
+        raise ValueError(
+            f"chatter must be a writeable C-contiguous float64 array of shape (2, {n})"
+        )
+    return chatter
 
 
 def _check_dt0(dt0) -> float:
@@ -922,10 +1001,12 @@ def relax_reference(
     max_steps: int | None = None,
     held: np.ndarray | None = None,
     dt0: float | None = None,
+    chatter: np.ndarray | None = None,
 ) -> tuple[CellState, RelaxInfo]:
     """Plain numpy reference of :func:`relax` (brute-force pairs at every evaluation, no Verlet
-    list): the same RKC2 stages, error estimate, step control and chatter brackets. For testing
-    on small colonies. Donates ``state`` like :func:`relax`.
+    list): the same RKC2 stages, error estimate, step control and chatter brackets (``chatter``
+    read and written as by :func:`relax`). For testing on small colonies. Donates ``state`` like
+    :func:`relax`.
     """
     ms = np.iinfo(np.int64).max if max_steps is None else int(max_steps)
     n = state.n
@@ -938,7 +1019,8 @@ def relax_reference(
     state.x[:], state.y[:] = box.wrap(state.x, state.y)
     tip = 0.5 * state.length + params.r0
     q0 = np.stack([state.x.copy(), state.y.copy(), state.theta.copy()])
-    cap, capv = np.full(n, -1.0), np.full(n, -1.0)
+    chat = _check_chatter(chatter, n)
+    cap, capv = chat[0].copy(), chat[1].copy()
     moving = ~held
     n_act = int(moving.sum())
 
@@ -963,6 +1045,15 @@ def relax_reference(
     h = _check_dt0(dt0)
     fresh, rejected = True, False
     vmax = wmax = 0.0
+
+    def bracket(cap, capv, flip, flipv, exc, excv):
+        """Caps after the brackets of the cells whose torque (force) reversed in a step."""
+        nc_ = np.where((cap < 0) | (exc < cap), 0.5 * exc, 0.5 * cap)
+        nv = np.where((capv < 0) | (excv < capv), 0.5 * excv, 0.5 * capv)
+        cap = np.where(flip, np.maximum(nc_, CAP_FLOOR * etol / tip), cap)
+        capv = np.where(flipv, np.maximum(nv, CAP_FLOOR * etol), capv)
+        return cap, capv
+
     while t < t_span and n_steps < ms:
         remaining = t_span - t
         if nc == 0:
@@ -1036,12 +1127,7 @@ def relax_reference(
             t = t_span if which == 0 else t + dt
             limits[which] += 1
             dts.append(dt)
-            flip &= moving
-            flipv &= moving
-            nc_ = np.where((cap < 0) | (exc < cap), 0.5 * exc, 0.5 * cap)
-            cap = np.where(flip, np.maximum(nc_, CAP_FLOOR * etol / tip), cap)
-            nv = np.where((capv < 0) | (excv < capv), 0.5 * excv, 0.5 * capv)
-            capv = np.where(flipv, np.maximum(nv, CAP_FLOOR * etol), capv)
+            cap, capv = bracket(cap, capv, flip & moving, flipv & moving, exc, excv)
             q0 = np.stack([state.x.copy(), state.y.copy(), state.theta.copy()])
             f0, hmax, nc, rho = fs, hs, ncs, rhos
             hmax_all = max(hmax_all, hmax)
@@ -1052,6 +1138,7 @@ def relax_reference(
             h = dt * max(FAC_MIN, min(FAC_SAFE, FAC_SAFE * err ** (-1 / 3)))
             place(np.zeros((3, n)))
     state.x[:], state.y[:], state.theta[:] = q0
+    chat[0], chat[1] = cap, capv
     info = RelaxInfo(
         float(t), n_steps, n_evals, n_rej, 0, hmax_all, hmax, float(min(dts)) if dts else 0.0,
         float(max(dts)) if dts else 0.0, s_most, tuple(limits), float(h),

@@ -3,8 +3,9 @@ r"""One mechanics call of a saved colony: force evaluations, steps and wall time
 ``python -m validation.mechanics_call RUN_DIR [--tolerance T ...] [--repeat K] [--compare DIR]``
 reads the checkpoint of an agent run (``pdebact run ... --out RUN_DIR``), advances it by one
 coupling step of growth and division (so that the call starts, as in a run, with the fresh
-overlaps of the day's daughters) and times `particles.relax` over one coupling step ``dt`` for
-each tolerance (median of ``K`` repeats, the calls interleaved). With ``--compare DIR``, where
+overlaps of the day's daughters) and times `particles.relax` over one coupling step ``dt``, with
+the chatter caps the run's last call left (`particles.chatter_after_division`), for each
+tolerance (median of ``K`` repeats, the calls interleaved). With ``--compare DIR``, where
 ``DIR/particles`` is another version of the package (e.g. an older checkout), that version's
 ``relax`` with its default parameters is timed in the same loop, interleaved, and the rows give
 the ratios. Each row: the tolerance, the force evaluations, the steps (accepted and rejected),
@@ -71,7 +72,10 @@ def measure(run_dir, tolerances=TOLERANCES, repeat: int = 5, compare=None) -> li
     model = load_run(run_dir)
     dt = model.scene.dt
     particles.grow(model.cells, model.c_at_cells(), model.params, dt)
+    ids = model.cells.id.copy()
     cells, _ = particles.divide(model.cells, model.params, model.box, dt, model.rng)
+    # the caps the run's last call left (none in a checkpoint that predates them)
+    chatter = particles.chatter_after_division(model._chatter, ids, cells)
     box = model.box
     runs = [(tol, particles.relax, particles.CellParams(**{
         **{f: getattr(model.params, f) for f in model.params.__dataclass_fields__},
@@ -90,6 +94,8 @@ def measure(run_dir, tolerances=TOLERANCES, repeat: int = 5, compare=None) -> li
     for _ in range(max(1, repeat)):
         for k, (tol, fn, p, b, kw) in enumerate(runs):
             st = cells.copy() if tol is not None else _as_old(cells, old)
+            if tol is not None:
+                kw = {**kw, "chatter": chatter.copy()}
             t0 = time.perf_counter()
             st, info = fn(st, p, b, dt, **kw)
             walls[k].append(time.perf_counter() - t0)

@@ -251,9 +251,9 @@ def strip_model(t_end, **overrides):
 
 
 def test_restart_continues_bit_for_bit_and_old_checkpoints_load():
-    """The mechanics' step proposal is part of the checkpoint: a restart continues bit for bit.
-    A checkpoint of the explicit-Euler mechanics (resting-cell arrays, no step proposal) loads
-    and runs on."""
+    """The mechanics' step proposal and the cells' chatter caps are part of the checkpoint: a
+    restart continues bit for bit. A checkpoint of the explicit-Euler mechanics (resting-cell
+    arrays, no step proposal, no caps) loads and runs on."""
     full = strip_model(2.0)
     full.advance(2.0)
     half = strip_model(2.0)
@@ -263,7 +263,8 @@ def test_restart_continues_bit_for_bit_and_old_checkpoints_load():
     again.restore(arrays)
     again.advance(2.0)
     assert again.cells.equals(full.cells) and again.mechanics_evals == full.mechanics_evals
-    old = {k: v for k, v in arrays.items() if k not in ("mech_dt", "mech_evals")}
+    assert (arrays["mech_chatter"] >= 0).any()  # cells on their switches carry caps
+    old = {k: v for k, v in arrays.items() if k not in ("mech_dt", "mech_evals", "mech_chatter")}
     old.update(rest_budget=np.zeros(half.cells.n), rest_speed=np.zeros(half.cells.n))
     legacy = strip_model(2.0)
     legacy.restore(old)

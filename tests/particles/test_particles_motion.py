@@ -12,8 +12,11 @@ from particles import (
     CellParams,
     CellState,
     brute_force_pairs,
+    chatter_after_division,
     contact_forces,
     contact_stiffness,
+    divide,
+    no_chatter,
     relax,
     relax_reference,
     rkc_coefficients,
@@ -340,3 +343,65 @@ def test_parallel_contact_loop_is_deterministic_and_matches_serial():
             np.testing.assert_allclose(getattr(other, k), getattr(s1, k), rtol=0, atol=1e-9)
     with pytest.raises(ValueError, match="threads must be"):
         relax(st.copy(), P, box, 1e-3, threads=0)
+
+
+def test_kernel_matches_reference_with_chatter_caps_carried_in_and_out():
+    """Caps given to a call are the kernel's and the reference's starting caps, and both write
+    the same caps back (in the caller's order, whatever the bin sort did)."""
+    st, box = small_colony(23, n=30)
+    ca = no_chatter(st.n)
+    a, _ = relax(st.copy(), P, box, 1e-3, chatter=ca)
+    assert (ca >= 0).any()  # some cells were bracketed
+    cb = ca.copy()
+    a2, ia = relax(a.copy(), P, box, 1e-3, chatter=ca)
+    b2, ib = relax_reference(a.copy(), P, box, 1e-3, chatter=cb)
+    assert (ia.n_steps, ia.n_evals, ia.n_rejected) == (ib.n_steps, ib.n_evals, ib.n_rejected)
+    for k in ("x", "y", "theta"):
+        np.testing.assert_allclose(getattr(a2, k), getattr(b2, k), rtol=0, atol=1e-9)
+    np.testing.assert_allclose(ca, cb, rtol=1e-9, atol=0)
+    # caps change what the call does: the same call without them takes another path
+    _, i0 = relax(a.copy(), P, box, 1e-3)
+    assert (i0.n_steps, i0.n_evals) != (ia.n_steps, ia.n_evals)
+
+
+def test_carried_caps_keep_a_rod_on_its_switch_in_fewer_evaluations():
+    """The sandwiched rod relaxed in 20 short calls (as the coupling steps of a run): with the
+    caps carried from call to call it stays on its switch (cap tip within the tolerance) and
+    each call after the first costs fewer force evaluations than when every call has to find
+    the switch again."""
+    st, box, held = sandwich()
+    tip = 0.5 * 1.0 + P.r0
+    runs = {}
+    for carry in (False, True):
+        a = st.copy()
+        chat = no_chatter(a.n) if carry else None
+        evals, dt0 = [], None
+        for _ in range(20):
+            a, info = relax(a, P, box, 1e-3, held=held, dt0=dt0, chatter=chat)
+            evals.append(info.n_evals)
+            dt0 = info.dt_next
+        assert abs(a.theta[0]) * tip <= P.tolerance * P.d0
+        runs[carry] = evals
+    assert sum(runs[True][1:]) < 0.5 * sum(runs[False][1:]), runs
+
+
+def test_chatter_after_division_keeps_survivors_and_uncaps_daughters():
+    st = CellState.from_arrays([5.0, 10.0, 15.0], [5.0, 5.0, 5.0], [0.0, 0.0, 0.0],
+                               [3.0, 2.0, 3.0], ready=[True, False, True])  # fmt: skip
+    chat = np.array([[0.1, 0.2, 0.3], [1.0, 2.0, 3.0]])
+    ids = st.id.copy()
+
+    class Always:  # every ready cell divides, no kick
+        def random(self, n):
+            return np.zeros(n)
+
+        def uniform(self, lo, hi, size):
+            return np.zeros(size)
+
+    st, mothers = divide(st, CellParams(kick=0.0), Box(40.0, 40.0), 0.01, Always())
+    assert mothers.size == 2 and st.n == 5
+    out = chatter_after_division(chat, ids, st)
+    np.testing.assert_array_equal(out[:, 1], chat[:, 1])  # the survivor keeps its caps
+    assert (out[:, [0, 2, 3, 4]] == -1.0).all()  # daughters start uncapped
+    with pytest.raises(ValueError, match="chatter"):
+        relax(st, P, Box(40.0, 40.0), 1e-3, chatter=np.zeros((2, 3)))
