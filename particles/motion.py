@@ -142,6 +142,10 @@ RHO_MARGIN = 1.25
 S_MAX = 200
 
 
+#: colonies from this many cells on use numba's threads by default (two threads against one:
+#: 1.09x the cell-evaluations per second at 1000 cells, 0.61x at 300; README, Performance)
+PARALLEL_MIN_CELLS = 1000
+
 #: bounds of the step-size factor of the controller
 FAC_MIN, FAC_MAX, FAC_SAFE = 0.1, 10.0, 0.8
 
@@ -278,9 +282,25 @@ def _wrap(v, L):
 (
     _WX, _WY, _WTH, _UX, _UY, _HALF, _ILEFF, _HELD, _X0, _Y0, _TH0, _F0X, _F0Y, _F0W,
     _D1X, _D1Y, _D1W, _D2X, _D2Y, _D2W, _FX, _FY, _TAU, _LAM, _AX, _AY, _ATH, _CAP, _FLIP, _EXC,
-    _CAPV, _FLIPV, _EXCV,
-) = range(33)  # fmt: skip
-_NROW = 33
+    _CAPV, _FLIPV, _EXCV, _UX0, _UY0,
+) = range(35)  # fmt: skip
+_NROW = 35
+
+
+#: rotations below this (rad) turn the step-start axis by Taylor polynomials of cos and sin
+#: (the first omitted terms, x⁸/8! and x⁹/9!, are below 1e-18), saving the library calls
+ROT_SERIES = 0.02
+
+
+@numba.njit(cache=True, inline="always")
+def _cos_sin(a):
+    """``(cos a, sin a)``; by their Taylor polynomials for ``|a| < ROT_SERIES``."""
+    if abs(a) < ROT_SERIES:
+        a2 = a * a
+        c = 1.0 - a2 * (0.5 - a2 * (1.0 / 24.0 - a2 * (1.0 / 720.0)))
+        s = a * (1.0 - a2 * (1.0 / 6.0 - a2 * (1.0 / 120.0 - a2 * (1.0 / 5040.0))))
+        return c, s
+    return np.cos(a), np.sin(a)
 
 
 @numba.njit(cache=True)
@@ -359,7 +379,7 @@ def _pair_forces_chunked(
     return hm.max(), ncs.sum()
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, parallel=True)
 def _evaluate(S, pi, pj, npairs, Lx, Ly, d0, E, zeta, want_lam, act, n_act, idle, n_idle, buf):
     """Velocities at the positions in the work array into rows FX, FY, TAU (and the stiffness
     bound into LAM); held cells get zeros. Returns ``(max overlap, contacts, max Λ)``."""
@@ -368,7 +388,7 @@ def _evaluate(S, pi, pj, npairs, Lx, Ly, d0, E, zeta, want_lam, act, n_act, idle
     tau = S[_TAU]
     lam = S[_LAM]
     n = S.shape[1]
-    for i in range(n):
+    for i in numba.prange(n):
         fx[i] = 0.0
         fy[i] = 0.0
         tau[i] = 0.0
@@ -384,7 +404,6 @@ def _evaluate(S, pi, pj, npairs, Lx, Ly, d0, E, zeta, want_lam, act, n_act, idle
             zeta, fx, fy, tau, lam, want_lam,
         )  # fmt: skip
     izeta = 1.0 / zeta
-    lammax = 0.0
     for q in range(n_idle):
         i = idle[q]
         fx[i] = 0.0
@@ -392,16 +411,35 @@ def _evaluate(S, pi, pj, npairs, Lx, Ly, d0, E, zeta, want_lam, act, n_act, idle
         tau[i] = 0.0
         lam[i] = 0.0
     ileff = S[_ILEFF]
-    for q in range(n_act):
+    for q in numba.prange(n_act):
         i = act[q]
         il = ileff[i]
         mob = izeta * il
         fx[i] *= mob
         fy[i] *= mob
         tau[i] *= 12.0 * mob * il * il
-        if lam[i] > lammax:
-            lammax = lam[i]
+    lammax = 0.0
+    if want_lam:
+        for q in range(n_act):
+            v = lam[act[q]]
+            if v > lammax:
+                lammax = v
     return hmax, nc, lammax
+
+
+@numba.njit(cache=True)
+def _two_largest(v, m):
+    """Sum of the two largest of ``v[:m]`` (>= 0), i.e. of the two largest moves."""
+    m1 = 0.0
+    m2 = 0.0
+    for q in range(m):
+        d = v[q]
+        if d > m1:
+            m2 = m1
+            m1 = d
+        elif d > m2:
+            m2 = d
+    return m1 + m2
 
 
 @numba.njit(cache=True)
@@ -419,10 +457,13 @@ def _place(S, i, dx, dy, dth, Lx, Ly):
     S[_WX, i] = _wrap(S[_X0, i] + dx, Lx)
     S[_WY, i] = _wrap(S[_Y0, i] + dy, Ly)
     if dth != 0.0 or S[_WTH, i] != S[_TH0, i]:
-        th = S[_TH0, i] + dth
-        S[_WTH, i] = th
-        S[_UX, i] = np.cos(th)
-        S[_UY, i] = np.sin(th)
+        # the axis turned by dth from the step start's (u0 = (cos θ0, sin θ0))
+        S[_WTH, i] = S[_TH0, i] + dth
+        c, s = _cos_sin(dth)
+        ux0 = S[_UX0, i]
+        uy0 = S[_UY0, i]
+        S[_UX, i] = ux0 * c - uy0 * s
+        S[_UY, i] = uy0 * c + ux0 * s
     return dth, dx, dy
 
 
@@ -469,7 +510,7 @@ def _moving(held, act, idle):
     return m, k
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, parallel=True)
 def _relax_kernel(
     x, y, theta, length, held, n, Lx, Ly, d0, E, zeta, tol, max_move, skin, t_span, max_steps,
     dt0, nchunk, chat,
@@ -492,6 +533,10 @@ def _relax_kernel(
     itmp = np.empty(n, dtype=np.int64)
     coef = np.zeros((4, S_MAX + 1))
     buf = np.zeros((nchunk if nchunk > 1 else 0, 4, n))  # per-thread force buffers
+    # per-cell scratch of the parallel loops (moves, errors, rates), reduced serially in cell
+    # order afterwards: the result does not depend on the number of threads
+    sc = np.zeros(n)
+    sc2 = np.zeros(n)
     lmax = 0.0
     for i in range(n):
         S[_HELD, i] = held[i]
@@ -500,6 +545,8 @@ def _relax_kernel(
         S[_WTH, i] = theta[i]
         S[_UX, i] = np.cos(theta[i])
         S[_UY, i] = np.sin(theta[i])
+        S[_UX0, i] = S[_UX, i]
+        S[_UY0, i] = S[_UY, i]
         S[_HALF, i] = 0.5 * length[i]
         S[_ILEFF, i] = 1.0 / max(length[i], d0)
         S[_CAP, i] = chat[0, i]
@@ -550,9 +597,7 @@ def _relax_kernel(
             t = t_span
             break
         if fresh:
-            vmax2 = 0.0
-            wmax = 0.0
-            for q in range(n_act):
+            for q in numba.prange(n_act):
                 i = act[q]
                 vx = S[_F0X, i]
                 vy = S[_F0Y, i]
@@ -570,14 +615,14 @@ def _relax_kernel(
                     if capv >= step:
                         capv = -1.0
                     S[_CAPV, i] = capv
-                if capv < 0.0:  # a capped cell does not set the step
-                    v2 = vx * vx + vy * vy
-                    if v2 > vmax2:
-                        vmax2 = v2
-                if cap < 0.0:
-                    wt = abs(w) * tip
-                    if wt > wmax:
-                        wmax = wt
+                # a capped cell does not set the step
+                sc[q] = vx * vx + vy * vy if capv < 0.0 else 0.0
+                sc2[q] = abs(w) * tip if cap < 0.0 else 0.0
+            vmax2 = 0.0
+            wmax = 0.0
+            for q in range(n_act):
+                vmax2 = max(vmax2, sc[q])
+                wmax = max(wmax, sc2[q])
             vmax = np.sqrt(vmax2)
             if h <= 0.0:  # first step without a hint: move no cell more than tol d0
                 h = remaining
@@ -607,10 +652,8 @@ def _relax_kernel(
         _coefficients(s, coef)
         # ---- stages: D_1, then D_j from D_{j-1} (rows D1), D_{j-2} (rows D2)
         ok = True
-        m1 = 0.0
-        m2 = 0.0
         mus1 = coef[2, 1] * dt
-        for q in range(n_act):
+        for q in numba.prange(n_act):
             i = act[q]
             dx = mus1 * S[_F0X, i]
             dy = mus1 * S[_F0Y, i]
@@ -628,13 +671,8 @@ def _relax_kernel(
             S[_EXCV, i] = np.sqrt(cx * cx + cy * cy)
             ax = S[_AX, i] + cx
             ay = S[_AY, i] + cy
-            disp = np.sqrt(ax * ax + ay * ay) + S[_HALF, i] * abs(S[_ATH, i] + dc)
-            if disp > m1:
-                m2 = m1
-                m1 = disp
-            elif disp > m2:
-                m2 = disp
-        if m1 + m2 > skin:
+            sc[q] = np.sqrt(ax * ax + ay * ay) + S[_HALF, i] * abs(S[_ATH, i] + dc)
+        if _two_largest(sc, n_act) > skin:
             ok = False
         j = 2
         while ok and j <= s:
@@ -645,9 +683,7 @@ def _relax_kernel(
             nu = coef[1, j]
             mus = coef[2, j] * dt
             ajm1 = coef[3, j]
-            m1 = 0.0
-            m2 = 0.0
-            for q in range(n_act):
+            for q in numba.prange(n_act):
                 i = act[q]
                 dx = mu * S[_D1X, i] + nu * S[_D2X, i] + mus * (S[_FX, i] - ajm1 * S[_F0X, i])
                 dy = mu * S[_D1Y, i] + nu * S[_D2Y, i] + mus * (S[_FY, i] - ajm1 * S[_F0Y, i])
@@ -670,18 +706,13 @@ def _relax_kernel(
                     S[_EXCV, i] = dd
                 ax = S[_AX, i] + cx
                 ay = S[_AY, i] + cy
-                disp = np.sqrt(ax * ax + ay * ay) + S[_HALF, i] * abs(S[_ATH, i] + dc)
-                if disp > m1:
-                    m2 = m1
-                    m1 = disp
-                elif disp > m2:
-                    m2 = disp
-            if m1 + m2 > skin:
+                sc[q] = np.sqrt(ax * ax + ay * ay) + S[_HALF, i] * abs(S[_ATH, i] + dc)
+            if _two_largest(sc, n_act) > skin:
                 ok = False
             j += 1
         if not ok:
             # a stage left the Verlet list's skin: back to the step start, rebuild, retry
-            for q in range(n_act):
+            for q in numba.prange(n_act):
                 _place(S, act[q], 0.0, 0.0, 0.0, Lx, Ly)
             if just_rebuilt:
                 h = 0.5 * dt
@@ -699,8 +730,7 @@ def _relax_kernel(
         n_steps += 1
         if s > s_most:
             s_most = s
-        err = 0.0
-        for q in range(n_act):
+        for q in numba.prange(n_act):
             i = act[q]
             if S[_TAU, i] * S[_F0W, i] < 0.0:
                 S[_FLIP, i] = 1.0
@@ -721,7 +751,10 @@ def _relax_kernel(
                 if S[_FLIP, i] > 0.0 and tip * S[_EXC, i] < ew:
                     ew = tip * S[_EXC, i]
                 e += ew
-            err += e * e
+            sc[q] = e * e
+        err = 0.0
+        for q in range(n_act):
+            err += sc[q]
         if n_act > 0:
             err = np.sqrt(err / n_act)
         err /= etol
@@ -740,9 +773,7 @@ def _relax_kernel(
             limits[which] += 1
             dt_min = min(dt_min, dt)
             dt_max = max(dt_max, dt)
-            m1 = 0.0
-            m2 = 0.0
-            for q in range(n_act):
+            for q in numba.prange(n_act):
                 i = act[q]
                 cx = min_image_wrapped(S[_WX, i] - S[_X0, i], Lx, 0.5 * Lx)
                 cy = min_image_wrapped(S[_WY, i] - S[_Y0, i], Ly, 0.5 * Ly)
@@ -750,6 +781,8 @@ def _relax_kernel(
                 S[_Y0, i] = S[_WY, i]
                 dc = S[_WTH, i] - S[_TH0, i]
                 S[_TH0, i] = S[_WTH, i]
+                S[_UX0, i] = S[_UX, i]
+                S[_UY0, i] = S[_UY, i]
                 _bracket(S, i, etol, r0)
                 ax = S[_AX, i] + cx
                 ay = S[_AY, i] + cy
@@ -760,12 +793,8 @@ def _relax_kernel(
                 S[_F0X, i] = S[_FX, i]
                 S[_F0Y, i] = S[_FY, i]
                 S[_F0W, i] = S[_TAU, i]
-                disp = np.sqrt(ax * ax + ay * ay) + S[_HALF, i] * abs(ath)
-                if disp > m1:
-                    m2 = m1
-                    m1 = disp
-                elif disp > m2:
-                    m2 = disp
+                sc[q] = np.sqrt(ax * ax + ay * ay) + S[_HALF, i] * abs(ath)
+            moved = _two_largest(sc, n_act)
             hmax = hs
             nc = ncs
             rho = rhos
@@ -773,7 +802,7 @@ def _relax_kernel(
                 hmax_all = hmax
             fresh = True
             just_rebuilt = False
-            if m1 + m2 > 0.5 * skin and t < t_span and n_steps < max_steps:
+            if moved > 0.5 * skin and t < t_span and n_steps < max_steps:
                 pi, pj, npairs = _rebuild(S, perm, tmp, itmp, Lx, Ly, cutoff, d0, skin, pi, pj)
                 n_rebuilds += 1
                 n_act, n_idle = _moving(S[_HELD], act, idle)
@@ -782,7 +811,7 @@ def _relax_kernel(
             n_rejected += 1
             rejected = True
             h = dt * max(FAC_MIN, min(FAC_SAFE, FAC_SAFE * err ** (-1.0 / 3.0)))
-            for q in range(n_act):
+            for q in numba.prange(n_act):
                 _place(S, act[q], 0.0, 0.0, 0.0, Lx, Ly)
     for a in range(n):
         i = perm[a]
@@ -862,11 +891,14 @@ def relax(
         First step to try (h), e.g. ``info.dt_next`` of the previous call. Default: one that
         moves no cell more than ``tolerance d0``.
     threads : int, optional
-        Chunks of the contact loop, run in parallel on numba's threads with one force buffer
-        each and summed in chunk order: the same input and chunk count give the same result bit
-        for bit. Default 1 (serial): on a machine shared with other jobs the two barriers per
-        force evaluation wait for descheduled threads and two threads were several times
-        slower than one (README, Performance).
+        Chunks of the contact loop, run in parallel on up to ``numba.get_num_threads()``
+        threads with one force buffer each and summed in chunk order; the per-cell loops of the
+        step run on the same threads, each cell on its own, their sums (the error norm) taken
+        serially in cell order. The same input and chunk count therefore give the same result
+        bit for bit, whatever the number of threads that ran it. Default: as many chunks as
+        numba has threads (``NUMBA_NUM_THREADS``, or ``numba.set_num_threads``) for colonies
+        of at least ``PARALLEL_MIN_CELLS`` cells, one (serial) below, where the threads'
+        barriers cost more than they share (README, Performance).
     chatter : ndarray, shape (2, n), optional
         The cells' chatter caps (module docstring; row 0 the rotation cap in rad, row 1 the
         displacement cap in µm, negative for none), read at the start and overwritten with
@@ -891,18 +923,25 @@ def relax(
         return state, RelaxInfo(0.0, 0, 0, 0, 0, 0.0, 0.0, 0.0, 0.0)
     skin = _check_box(state, params, box)
     chat = _check_chatter(chatter, n)
-    out = _relax_kernel(
-        state._x, state._y, state._theta, state._length, hold, n, box.Lx, box.Ly, params.d0,
-        params.E, params.zeta, params.tolerance, params.max_move, skin, float(t_span), ms,
-        _check_dt0(dt0), _chunks(threads, n), chat,
-    )  # fmt: skip
+    nchunk = _chunks(threads, n)
+    before = numba.get_num_threads()
+    numba.set_num_threads(min(nchunk, before))
+    try:
+        out = _relax_kernel(
+            state._x, state._y, state._theta, state._length, hold, n, box.Lx, box.Ly,
+            params.d0, params.E, params.zeta, params.tolerance, params.max_move, skin,
+            float(t_span), ms, _check_dt0(dt0), nchunk, chat,
+        )  # fmt: skip
+    finally:
+        numba.set_num_threads(before)
     return state, _info(out)
 
 
 def _chunks(threads, n: int) -> int:
-    """Chunks of the pair loop: ``threads`` (default 1, serial; README, Performance)."""
+    """Chunks of the pair loop: ``threads``, by default numba's thread count from
+    ``PARALLEL_MIN_CELLS`` cells on and 1 below."""
     if threads is None:
-        return 1
+        return numba.get_num_threads() if n >= PARALLEL_MIN_CELLS else 1
     if not (isinstance(threads, int) and threads >= 1):
         raise ValueError(f"threads must be an int >= 1, got {threads!r}")
     return threads

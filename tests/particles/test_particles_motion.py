@@ -345,6 +345,31 @@ def test_parallel_contact_loop_is_deterministic_and_matches_serial():
         relax(st.copy(), P, box, 1e-3, threads=0)
 
 
+def test_the_number_of_threads_does_not_change_the_colony():
+    """The per-cell loops run in parallel, their sums serially in cell order: two chunks of the
+    contact loop give the same colony bit for bit on one thread as on two; the default is
+    serial below PARALLEL_MIN_CELLS and numba's thread count from there on."""
+    import numba
+
+    from particles.motion import PARALLEL_MIN_CELLS, _chunks
+
+    st, box = dense_colony(300, P, squeeze=0.05, fill=1.0, seed=7)
+    before = numba.get_num_threads()
+    try:
+        out = []
+        for nt in (1, min(2, numba.config.NUMBA_NUM_THREADS)):
+            numba.set_num_threads(nt)
+            out.append(relax(st.copy(), P, box, 2e-3, threads=2))
+            assert numba.get_num_threads() == nt  # restored after the call
+        assert out[0][0].equals(out[1][0]) and out[0][1] == out[1][1]
+        numba.set_num_threads(1)
+        assert _chunks(None, PARALLEL_MIN_CELLS) == 1
+    finally:
+        numba.set_num_threads(before)
+    assert _chunks(None, PARALLEL_MIN_CELLS - 1) == 1
+    assert _chunks(None, PARALLEL_MIN_CELLS) == before
+
+
 def test_kernel_matches_reference_with_chatter_caps_carried_in_and_out():
     """Caps given to a call are the kernel's and the reference's starting caps, and both write
     the same caps back (in the caller's order, whatever the bin sort did)."""
@@ -405,3 +430,13 @@ def test_chatter_after_division_keeps_survivors_and_uncaps_daughters():
     assert (out[:, [0, 2, 3, 4]] == -1.0).all()  # daughters start uncapped
     with pytest.raises(ValueError, match="chatter"):
         relax(st, P, Box(40.0, 40.0), 1e-3, chatter=np.zeros((2, 3)))
+
+
+def test_small_rotations_by_series_equal_cos_and_sin_to_round_off():
+    """The stage rotation's Taylor polynomials (|a| < ROT_SERIES) against the library."""
+    from particles.motion import ROT_SERIES, _cos_sin
+
+    a = np.concatenate([np.linspace(-ROT_SERIES, ROT_SERIES, 2001)[1:-1], [0.0, 1e-300, 0.5]])
+    cs = np.array([_cos_sin(v) for v in a])
+    np.testing.assert_allclose(cs[:, 0], np.cos(a), rtol=0, atol=2.3e-16)
+    np.testing.assert_allclose(cs[:, 1], np.sin(a), rtol=4.5e-16, atol=0)
