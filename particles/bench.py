@@ -78,12 +78,14 @@ def bench_relax(
     *,
     repeat: int = 3,
     shuffle: bool = False,
+    threads: int | None = None,
 ) -> dict:
     """Time ``n_steps`` mechanics steps of a dense colony, ``repeat`` times.
 
     With ``shuffle`` the cells are stored in random order (like an old colony whose daughters
-    were appended at the end). Returns a dict; ``cell_steps_per_s`` is from the fastest repeat,
-    ``cell_steps_per_s_median`` from the median.
+    were appended at the end). ``threads`` is passed to :func:`~particles.motion.relax`.
+    Returns a dict; ``cell_steps_per_s`` is from the fastest repeat, ``cell_steps_per_s_median``
+    from the median.
     """
     p = CellParams() if params is None else params
     _warmup(p)
@@ -97,11 +99,12 @@ def bench_relax(
     for _ in range(max(1, repeat)):
         st = st0.copy()
         t0 = time.perf_counter()
-        st, info = relax(st, p, box, 1e3, max_steps=n_steps)
+        st, info = relax(st, p, box, 1e3, max_steps=n_steps, threads=threads)
         walls.append(time.perf_counter() - t0)
     wall = min(walls)
     return {
         "mode": "relax-shuffled" if shuffle else "relax",
+        "threads": threads,
         "cells": st.n,
         "steps": info.n_evals,
         "rebuilds": info.n_rebuilds,
@@ -120,6 +123,7 @@ def bench_grow(
     dt: float = 2e-3,
     c: float = 10.0,
     params: CellParams | None = None,
+    threads: int | None = None,
 ) -> dict:
     """Time ``n_outer`` growth+division+mechanics steps of ``dt`` hours at nutrient c."""
     p = CellParams() if params is None else params
@@ -132,13 +136,14 @@ def bench_grow(
     rebuilds = 0
     t0 = time.perf_counter()
     for _ in range(n_outer):
-        st, _, info = advance(st, c, p, box, dt, rng)
+        st, _, info = advance(st, c, p, box, dt, rng, threads=threads)
         steps += info.n_evals
         rebuilds += info.n_rebuilds
         cell_steps += st.n * info.n_evals
     wall = time.perf_counter() - t0
     return {
         "mode": "grow",
+        "threads": threads,
         "cells": st.n,
         "steps": steps,
         "rebuilds": rebuilds,
@@ -154,23 +159,29 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--steps", type=int, default=1000, help="steps of the relax benchmark")
     ap.add_argument("--outer", type=int, default=10, help="outer steps of the grow benchmark")
     ap.add_argument("--repeat", type=int, default=3, help="repeats of the relax benchmark")
+    ap.add_argument("--threads", type=int, nargs="+", default=[1, 2],
+                    help="thread counts (relax's threads), timed in alternation")  # fmt: skip
     args = ap.parse_args(argv)
     import numba
 
-    print(f"numba {numba.__version__}, threads {numba.get_num_threads()} (kernels are serial)")
+    print(f"numba {numba.__version__}, {numba.get_num_threads()} threads available")
     for n in args.sizes:
-        runs = (
-            bench_relax(n, args.steps, repeat=args.repeat),
-            bench_relax(n, args.steps, repeat=args.repeat, shuffle=True),
-            bench_grow(n, args.outer),
-        )
-        for r in runs:
+        rows = []
+        for th in args.threads:
+            rows += [
+                bench_relax(n, args.steps, repeat=args.repeat, threads=th),
+                bench_relax(n, args.steps, repeat=args.repeat, shuffle=True, threads=th),
+                bench_grow(n, args.outer, threads=th),
+            ]
+        base = {r["mode"]: r["cell_steps_per_s"] for r in rows if r["threads"] == args.threads[0]}
+        for r in rows:
             med = r.get("cell_steps_per_s_median")
             extra = f" (median {med:.3e})" if med else ""
+            ratio = r["cell_steps_per_s"] / base[r["mode"]]
             print(
-                f"{r['mode']:14s} N={r['cells']:6d} evals={r['steps']:5d} "
-                f"rebuilds={r['rebuilds']:4d} wall={r['wall_s']:.3f}s "
-                f"cell-evals/s={r['cell_steps_per_s']:.3e}{extra}"
+                f"{r['mode']:14s} threads={r['threads']} N={r['cells']:6d} "
+                f"evals={r['steps']:5d} rebuilds={r['rebuilds']:4d} wall={r['wall_s']:.3f}s "
+                f"cell-evals/s={r['cell_steps_per_s']:.3e}{extra} x{ratio:.2f}"
             )
 
 

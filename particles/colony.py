@@ -28,15 +28,17 @@ def advance(
     *,
     mechanics: bool = True,
     max_steps: int | None = None,
+    threads: int | None = None,
 ) -> tuple[CellState, np.ndarray, RelaxInfo | None]:
     """Grow at nutrient ``c`` (scalar or per cell), divide, then relax, all over ``dt`` hours.
 
-    Donates ``state``. Returns ``(state, mothers, info)``: the ids of the mothers that divided and
-    the :class:`~particles.motion.RelaxInfo` of the mechanics (None if ``mechanics`` is False).
+    Donates ``state``; ``max_steps`` and ``threads`` go to :func:`~particles.motion.relax`.
+    Returns ``(state, mothers, info)``: the ids of the mothers that divided and the
+    :class:`~particles.motion.RelaxInfo` of the mechanics (None if ``mechanics`` is False).
     """
     state = grow(state, c, params, dt)
     state, mothers = divide(state, params, box, dt, rng)
     info = None
     if mechanics:
-        state, info = relax(state, params, box, dt, max_steps=max_steps)
+        state, info = relax(state, params, box, dt, max_steps=max_steps, threads=threads)
     return state, mothers, info
