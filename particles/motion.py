@@ -79,7 +79,10 @@ tolerance. The cell thus converges onto the switching orientation (the Filippov 
 solution of the discontinuous dynamics) instead of oscillating around it. The caps outlive a
 call when the caller passes them back (``chatter``): in a grown colony most cells sit on a
 switch, and a call that starts with none capped finds them again only through rejected steps
-of ~1e-6 h at the start of every call (README, Performance).
+of ~1e-6 h at the start of every call. Carrying them saves about a third of the force
+evaluations of a grown colony, but a carried cap limits a cell's motion without entering the
+error estimate, so the error no longer falls with ``tolerance`` in a transient (measured on an
+inoculum: README, Performance); the agent model therefore starts every call uncapped.
 
 Neighbour list
 --------------
@@ -476,23 +479,21 @@ def _bracket(S, i, etol, r0):
     stages of a step that crosses a switch by more than the tolerance carry no sign information
     (the force is discontinuous), and a cell capped on such a range is not brought onto its
     switch (tried: the sandwiched rod of the tests then stays tilted)."""
-    tip = S[_HALF, i] + r0
     if S[_FLIP, i] > 0.0:
-        cap = S[_CAP, i]
-        exc = S[_EXC, i]
-        if cap < 0.0 or exc < cap:
-            cap = 0.5 * exc
-        else:
-            cap *= 0.5
-        S[_CAP, i] = max(cap, CAP_FLOOR * etol / tip)
+        S[_CAP, i] = _halved_cap(S[_CAP, i], S[_EXC, i], CAP_FLOOR * etol / (S[_HALF, i] + r0))
     if S[_FLIPV, i] > 0.0:
-        capv = S[_CAPV, i]
-        exc = S[_EXCV, i]
-        if capv < 0.0 or exc < capv:
-            capv = 0.5 * exc
-        else:
-            capv *= 0.5
-        S[_CAPV, i] = max(capv, CAP_FLOOR * etol)
+        S[_CAPV, i] = _halved_cap(S[_CAPV, i], S[_EXCV, i], CAP_FLOOR * etol)
+
+
+@numba.njit(cache=True)
+def _halved_cap(cap, exc, floor):
+    """Half the range ``exc`` a reversing cell visited, or half its cap ``cap`` (negative: none)
+    if that is smaller; never below ``floor``."""
+    if cap < 0.0 or exc < cap:
+        cap = 0.5 * exc
+    else:
+        cap *= 0.5
+    return max(cap, floor)
 
 
 @numba.njit(cache=True)

@@ -3,8 +3,9 @@ r"""One mechanics call of a saved colony: force evaluations, steps and wall time
 ``python -m validation.mechanics_call RUN_DIR [--tolerance T ...] [--repeat K] [--compare DIR]``
 reads the checkpoint of an agent run (``pdebact run ... --out RUN_DIR``), advances it by one
 coupling step of growth and division (so that the call starts, as in a run, with the fresh
-overlaps of the day's daughters) and times `particles.relax` over one coupling step ``dt``, with
-the chatter caps the run's last call left (`particles.chatter_after_division`), for each
+overlaps of the day's daughters) and times `particles.relax` over one coupling step ``dt``, as the
+agent model calls it (no cell capped at the start; ``--carry-chatter`` starts from the caps the
+checkpoint carries, if it has them, as versions that carried caps between calls did), for each
 tolerance (median of ``K`` repeats, the calls interleaved). With ``--compare DIR``, where
 ``DIR/particles`` is another version of the package (e.g. an older checkout), that version's
 ``relax`` with its default parameters is timed in the same loop, interleaved, and the rows give
@@ -63,7 +64,8 @@ def _old_relax(path: str | Path):
     return mod
 
 
-def measure(run_dir, tolerances=TOLERANCES, repeat: int = 5, compare=None) -> list[dict]:
+def measure(run_dir, tolerances=TOLERANCES, repeat: int = 5, compare=None,
+            carry_chatter: bool = False) -> list[dict]:  # fmt: skip
     """Time one mechanics call of the saved colony per tolerance (and of ``compare``).
 
     Returns one row per tolerance (and a row ``tolerance = None`` for ``compare``): ``n_cells,
@@ -74,8 +76,11 @@ def measure(run_dir, tolerances=TOLERANCES, repeat: int = 5, compare=None) -> li
     particles.grow(model.cells, model.c_at_cells(), model.params, dt)
     ids = model.cells.id.copy()
     cells, _ = particles.divide(model.cells, model.params, model.box, dt, model.rng)
-    # the caps the run's last call left (none in a checkpoint that predates them)
-    chatter = particles.chatter_after_division(model._chatter, ids, cells)
+    chatter = None
+    if carry_chatter:
+        saved = np.load(Path(run_dir) / "checkpoint.npz")
+        if "mech_chatter" in saved.files:
+            chatter = particles.chatter_after_division(saved["mech_chatter"], ids, cells)
     box = model.box
     runs = [(tol, particles.relax, particles.CellParams(**{
         **{f: getattr(model.params, f) for f in model.params.__dataclass_fields__},
@@ -94,7 +99,7 @@ def measure(run_dir, tolerances=TOLERANCES, repeat: int = 5, compare=None) -> li
     for _ in range(max(1, repeat)):
         for k, (tol, fn, p, b, kw) in enumerate(runs):
             st = cells.copy() if tol is not None else _as_old(cells, old)
-            if tol is not None:
+            if tol is not None and chatter is not None:
                 kw = {**kw, "chatter": chatter.copy()}
             t0 = time.perf_counter()
             st, info = fn(st, p, b, dt, **kw)
@@ -123,8 +128,10 @@ def main(argv: list[str] | None = None) -> None:
     p.add_argument("--tolerance", type=float, nargs="*", default=list(TOLERANCES))
     p.add_argument("--repeat", type=int, default=5)
     p.add_argument("--compare", help="folder holding another version of the package particles")
+    p.add_argument("--carry-chatter", action="store_true",
+                   help="start from the chatter caps the checkpoint carries (if any)")  # fmt: skip
     args = p.parse_args(argv)
-    rows = measure(args.run_dir, args.tolerance, args.repeat, args.compare)
+    rows = measure(args.run_dir, args.tolerance, args.repeat, args.compare, args.carry_chatter)
     base = rows[-1] if args.compare else None
     print("tolerance | cells | force evaluations | steps | ms | max |dr| vs tightest (µm)"
           + (" | evals, ms vs compared" if base else ""))  # fmt: skip

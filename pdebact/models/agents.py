@@ -18,8 +18,9 @@ if its effect is in the scene:
    :math:`1 - e^{-k_{div}\Delta t}` (`particles.grow`, `particles.divide`);
 3. **mechanics** (``mechanics``): the overdamped Hertz dynamics over :math:`\Delta t` in
    error-controlled stabilised explicit steps (`particles.relax`, first step the last call's
-   proposal, each cell's chatter caps those the last call left it; daughters start uncapped,
-   `particles.chatter_after_division`); the nutrient is not sub-cycled: it is solved once per
+   proposal; every call starts with no cell capped: carrying the chatter caps from one call to
+   the next saves a third of the force evaluations but stops the error from falling with the
+   ``tolerance``, README Performance); the nutrient is not sub-cycled: it is solved once per
    coupling step, while the mechanics takes as many steps as its ``tolerance`` requires;
 4. **nutrient** (``consumption`` and/or ``nutrient_diffusion``): each cell's uptake is linearised,
    :math:`k_c A_i f(c) \approx k_c A_i c/(1 + c_i)` with :math:`c_i` read at its new position, and
@@ -146,8 +147,6 @@ class AgentModel:
         self.mechanics_evals = 0  # force evaluations (the work)
         self.max_overlap = 0.0
         self._mech_dt = 0.0  # the mechanics step proposed by the last call (0: none yet)
-        # the cells' chatter caps, carried from one mechanics call to the next (`particles.relax`)
-        self._chatter = particles.no_chatter(self.cells.n)
         self.backend, self.linear_method = choose_solver(
             scene.solver.backend, scene.solver.method, pulled=False
         )
@@ -223,7 +222,6 @@ class AgentModel:
             "substeps": np.int64(self.mechanics_substeps),
             "mech_evals": np.int64(self.mechanics_evals),
             "mech_dt": np.float64(self._mech_dt),
-            "mech_chatter": self._chatter.copy(),
             "rng_state": np.str_(json.dumps(self._rng.bit_generator.state)),
         }
 
@@ -246,11 +244,8 @@ class AgentModel:
         # next call chooses its first step afresh); its resting-cell arrays are not used
         self.mechanics_evals = int(arrays["mech_evals"]) if "mech_evals" in arrays else 0
         self._mech_dt = float(arrays["mech_dt"]) if "mech_dt" in arrays else 0.0
-        # nor chatter caps (no cell is capped at the first call)
-        chat = np.asarray(arrays.get("mech_chatter", particles.no_chatter(self.cells.n)), float)
-        if chat.shape != (2, self.cells.n):
-            raise ValueError(f"mech_chatter has shape {chat.shape}, there are {self.cells.n} cells")
-        self._chatter = np.ascontiguousarray(chat)
+        # chatter caps that a checkpoint may carry (``mech_chatter``, from versions that carried
+        # them between calls) are not used: every call starts with no cell capped
 
     # ------------------------------------------------------------------ stepping
 
@@ -259,13 +254,10 @@ class AgentModel:
         spec, g = self.spec, self.grid
         if spec.growth is not None and self.cells.n:
             particles.grow(self.cells, self.c_at_cells(), self.params, dt)
-            ids = self.cells.id.copy()
             self.cells, _ = particles.divide(self.cells, self.params, self.box, dt, self._rng)
-            if self.cells.n != ids.size:
-                self._chatter = particles.chatter_after_division(self._chatter, ids, self.cells)
         if spec.mechanics is not None and self.cells.n:
             self.cells, info = particles.relax(
-                self.cells, self.params, self.box, dt, dt0=self._mech_dt, chatter=self._chatter
+                self.cells, self.params, self.box, dt, dt0=self._mech_dt
             )
             self.mechanics_substeps += info.n_steps
             self.mechanics_evals += info.n_evals

@@ -251,9 +251,9 @@ def strip_model(t_end, **overrides):
 
 
 def test_restart_continues_bit_for_bit_and_old_checkpoints_load():
-    """The mechanics' step proposal and the cells' chatter caps are part of the checkpoint: a
-    restart continues bit for bit. A checkpoint of the explicit-Euler mechanics (resting-cell
-    arrays, no step proposal, no caps) loads and runs on."""
+    """The mechanics' step proposal is part of the checkpoint: a restart continues bit for bit.
+    A checkpoint of the explicit-Euler mechanics (resting-cell arrays, no step proposal) loads
+    and runs on, and so does one that carries chatter caps (which are not used)."""
     full = strip_model(2.0)
     full.advance(2.0)
     half = strip_model(2.0)
@@ -263,8 +263,11 @@ def test_restart_continues_bit_for_bit_and_old_checkpoints_load():
     again.restore(arrays)
     again.advance(2.0)
     assert again.cells.equals(full.cells) and again.mechanics_evals == full.mechanics_evals
-    assert (arrays["mech_chatter"] >= 0).any()  # cells on their switches carry caps
-    old = {k: v for k, v in arrays.items() if k not in ("mech_dt", "mech_evals", "mech_chatter")}
+    capped = strip_model(2.0)
+    capped.restore({**arrays, "mech_chatter": np.full((2, half.cells.n), 1e-3)})
+    capped.advance(2.0)
+    assert capped.cells.equals(full.cells)
+    old = {k: v for k, v in arrays.items() if k not in ("mech_dt", "mech_evals")}
     old.update(rest_budget=np.zeros(half.cells.n), rest_speed=np.zeros(half.cells.n))
     legacy = strip_model(2.0)
     legacy.restore(old)

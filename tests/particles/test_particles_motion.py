@@ -345,23 +345,42 @@ def test_parallel_contact_loop_is_deterministic_and_matches_serial():
         relax(st.copy(), P, box, 1e-3, threads=0)
 
 
+_THREADS_SCRIPT = """
+import numba
+from particles import CellParams, relax
+from particles.bench import dense_colony
+P = CellParams()
+st, box = dense_colony(300, P, squeeze=0.05, fill=1.0, seed=7)
+out = []
+for nt in (1, 2):
+    numba.set_num_threads(nt)
+    out.append(relax(st.copy(), P, box, 2e-3, threads=2))
+    assert numba.get_num_threads() == nt  # restored after the call
+assert out[0][0].equals(out[1][0]) and out[0][1] == out[1][1]
+print("same")
+"""
+
+
 def test_the_number_of_threads_does_not_change_the_colony():
     """The per-cell loops run in parallel, their sums serially in cell order: two chunks of the
-    contact loop give the same colony bit for bit on one thread as on two; the default is
+    contact loop give the same colony bit for bit on one thread as on two (in a process with
+    two numba threads, whatever this one has: CI runs with NUMBA_NUM_THREADS=1); the default is
     serial below PARALLEL_MIN_CELLS and numba's thread count from there on."""
+    import os
+    import subprocess
+    import sys
+
     import numba
 
     from particles.motion import PARALLEL_MIN_CELLS, _chunks
 
-    st, box = dense_colony(300, P, squeeze=0.05, fill=1.0, seed=7)
+    env = {**os.environ, "NUMBA_NUM_THREADS": "2"}
+    done = subprocess.run([sys.executable, "-c", _THREADS_SCRIPT], env=env,
+                          capture_output=True, text=True, timeout=600)  # fmt: skip
+    assert done.returncode == 0, done.stderr
+    assert done.stdout.strip() == "same"
     before = numba.get_num_threads()
     try:
-        out = []
-        for nt in (1, min(2, numba.config.NUMBA_NUM_THREADS)):
-            numba.set_num_threads(nt)
-            out.append(relax(st.copy(), P, box, 2e-3, threads=2))
-            assert numba.get_num_threads() == nt  # restored after the call
-        assert out[0][0].equals(out[1][0]) and out[0][1] == out[1][1]
         numba.set_num_threads(1)
         assert _chunks(None, PARALLEL_MIN_CELLS) == 1
     finally:
