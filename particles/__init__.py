@@ -30,7 +30,16 @@ from .grid import (
     interpolate,
     interpolate_reference,
 )
-from .growth import divide, grow, grow_lengths, grow_lengths_reference, growth_rate, monod
+from .growth import (
+    divide,
+    generation_time,
+    grow,
+    grow_lengths,
+    grow_lengths_reference,
+    growth_rate,
+    monod,
+    population_growth_rate,
+)
 from .motion import (
     RelaxInfo,
     chatter_after_division,
@@ -63,6 +72,7 @@ __all__ = [
     "deposit_reference",
     "divide",
     "forces",
+    "generation_time",
     "grow",
     "grow_lengths",
     "grow_lengths_reference",
@@ -71,6 +81,7 @@ __all__ = [
     "interpolate_reference",
     "monod",
     "no_chatter",
+    "population_growth_rate",
     "relax",
     "relax_reference",
     "rkc_coefficients",

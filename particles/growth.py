@@ -23,6 +23,19 @@ second is appended; both get new ids (``next_id``, ...) and the mother's id is r
 numbers come from the ``numpy.random.Generator`` passed in, drawn in this order: one uniform per
 ready cell (in storage order), then, if any divide, the ``2 m`` kicks of the m dividing mothers
 (first daughters, then second daughters); one seed gives one run.
+
+Population growth rate (`population_growth_rate`). A daughter is born at ``l_d`` and grows
+deterministically (at fixed c) to ``l_max`` in the time `generation_time`,
+``T_g = ln((l_max + π r0/2)/(l_d + π r0/2)) · Ā/(2 r0 φ f(c))``; it then waits an exponential
+time of rate ``k_div`` and splits into two cells of length ``l_d`` again. Growth does not depend
+on a cell's neighbours or on the pressure on it, so the number of cells of an uncrowded or
+crowded colony at uniform c is a Bellman–Harris branching process with generation time
+``T_g + Exp(k_div)``. Its mean grows like ``e^{r t}`` with the Malthusian rate r of the
+Euler–Lotka equation ``1 = 2 ∫ e^{-r a} g(a) da = 2 e^{-r T_g} k_div/(k_div + r)``, i.e.
+``r = W_0(2 k_div T_g e^{k_div T_g})/T_g - k_div`` (W_0 the principal Lambert W). With a time
+step dt the step rule gives ``T_g → m dt`` (m whole steps of growth) and the geometric wait
+``P(K ≥ k) = e^{-k_div k dt}``, so ``1 = 2 p e^{-r m dt}/(1 - (1 - p) e^{-r dt})``,
+``p = 1 - e^{-k_div dt}``, the same r to O(dt).
 """
 
 from __future__ import annotations
@@ -37,11 +50,13 @@ from .state import Box, CellState
 
 __all__ = [
     "divide",
+    "generation_time",
     "grow",
     "grow_lengths",
     "grow_lengths_reference",
     "growth_rate",
     "monod",
+    "population_growth_rate",
 ]
 
 
@@ -194,3 +209,102 @@ def divide(
     state.next_id += m
     state.append(xb, yb, th + kicks[1], ld, False)
     return state, mothers
+
+
+def _monod_scalar(c: float) -> float:
+    """f(c) for one value, with f(∞) = 1."""
+    if math.isinf(c) and c > 0:
+        return 1.0
+    return float(monod(c))
+
+
+def generation_time(params: CellParams, c: float = math.inf) -> float:
+    """Time (h) a newborn cell takes to grow from ``l_d`` to ``l_max`` at fixed nutrient c.
+
+    From ``dl/dt = 2 r0 α (l + π r0/2)``, ``α = φ f(c)/Ā``:
+    ``T_g = ln((l_max + π r0/2)/(l_d + π r0/2)) / (2 r0 α)``.
+
+    Parameters
+    ----------
+    params : CellParams
+    c : float
+        Nutrient (units of the half-saturation constant); ``inf`` (default) means f(c) = 1.
+
+    Returns
+    -------
+    float
+        ``T_g`` in hours (``inf`` when the cell does not grow: φ = 0 or c ≤ 0).
+    """
+    rate = 2.0 * params.r0 * params.phi * _monod_scalar(c) / params.area_mean  # 1/h
+    if rate <= 0:
+        return math.inf
+    shift = 0.5 * math.pi * params.r0
+    return math.log((params.l_max + shift) / (params.l_d + shift)) / rate
+
+
+def _growth_steps(params: CellParams, c: float, dt: float) -> int:
+    """Whole steps of `grow_lengths`' exact update that take a newborn to ``l_max`` (the
+    kernel's own arithmetic, so a step that lands on ``l_max`` to round-off counts as it does)."""
+    f = _monod_scalar(c)
+    g = math.expm1(2.0 * params.r0 * params.phi * dt / params.area_mean * f)
+    shift = 0.5 * math.pi * params.r0
+    length, m = params.l_d, 0
+    while length < params.l_max:
+        length += (length + shift) * g
+        m += 1
+    return m
+
+
+def population_growth_rate(params: CellParams, c: float = math.inf, dt: float = 0.0) -> float:
+    """Malthusian growth rate r (1/h) of the mean number of cells at uniform nutrient c.
+
+    The root of the Euler–Lotka equation of the growth-then-division cycle (module docstring):
+    ``1 = 2 e^{-r T_g} k_div/(k_div + r)`` for ``dt = 0``, or its form for the model's steps of
+    length ``dt`` (``T_g`` → whole steps of growth, the wait → a geometric number of steps).
+    The mean number of cells of a colony grows like ``e^{r t}`` once the transients of its
+    initial ages have decayed (at a rate ≳ 1/T_g).
+
+    Parameters
+    ----------
+    params : CellParams
+        Uses ``d0, l_max, phi, k_div``.
+    c : float
+        Nutrient at every cell (units of the half-saturation constant); ``inf`` (default): f = 1.
+    dt : float
+        Coupling step (h); 0 (default): continuous time.
+
+    Returns
+    -------
+    float
+        r in 1/h; 0 when cells do not grow or do not divide.
+    """
+    if not dt >= 0:
+        raise ValueError(f"dt must be >= 0, got {dt}")
+    T = generation_time(params, c)
+    k = params.k_div
+    if not (math.isfinite(T) and k > 0):
+        return 0.0
+    if dt == 0:
+        # log form, decreasing in r: h(r) = ln 2 + ln k - ln(k + r) - r T
+        def h(r: float) -> float:
+            return math.log(2.0 * k / (k + r)) - r * T
+
+        hi = math.log(2.0) / T
+    else:
+        m = _growth_steps(params, c, dt)
+        p = -math.expm1(-k * dt)
+
+        def h(r: float) -> float:
+            return math.log(2.0 * p) - r * m * dt - math.log1p(-(1.0 - p) * math.exp(-r * dt))
+
+        hi = math.log(2.0) / (m * dt)
+    lo = 0.0  # h(0) = ln 2 > 0 >= h(hi): bisect to round-off
+    for _ in range(200):
+        mid = 0.5 * (lo + hi)
+        if h(mid) > 0:
+            lo = mid
+        else:
+            hi = mid
+        if hi - lo <= 1e-15 * hi:
+            break
+    return 0.5 * (lo + hi)
