@@ -86,7 +86,10 @@ def _cmd_scenes() -> int:
         scene = load_scene(name, check_memory=False)
         d = scene.domain
         effects = ", ".join(scene.effects) or "no effects"
-        print(f"{name:<16} {scene.kind:<10} {d.nx}x{d.ny}  t_end={scene.t_end:g}  [{effects}]")
+        size = f"{d.nx}x{d.ny}" if d.get("shape", "rectangle") == "rectangle" else (
+            f"disk R={d.radius:g}"
+        )  # fmt: skip
+        print(f"{name:<16} {scene.kind:<10} {size}  t_end={scene.t_end:g}  [{effects}]")
         if scene.description:
             print(f"{'':<16} {scene.description}")
     return 0
@@ -96,11 +99,18 @@ def _summary(result) -> None:
     if result.rank != 0:
         return  # one line per run, not per MPI rank
     scene, obs = result.scene, result.observables
-    print(
-        f"{scene.name}: t = {scene.t_end:g} in {result.model.steps} steps, "
-        f"{result.wall_time:.1f} s; front at {obs['front_position'][-1]:.4g}, "
-        f"speed {obs['speed'][-1]:.4g}, roughness {obs['roughness'][-1]:.3g}"
-    )
+    head = f"{scene.name}: t = {scene.t_end:g} in {result.model.steps} steps, "
+    if "radius_area" in obs:  # a radial colony (disk, or agents from a point)
+        print(
+            f"{head}{result.wall_time:.1f} s; radius {obs['radius_area'][-1]:.4g}, "
+            f"radial speed {obs['radial_speed'][-1]:.4g}, roughness "
+            f"{obs['radial_roughness'][-1]:.3g}, {int(obs['branches'][-1])} branches"
+        )
+    else:
+        print(
+            f"{head}{result.wall_time:.1f} s; front at {obs['front_position'][-1]:.4g}, "
+            f"speed {obs['speed'][-1]:.4g}, roughness {obs['roughness'][-1]:.3g}"
+        )
     print(f"wrote {result.out}/")
 
 

@@ -61,6 +61,32 @@ def save_fraction_png(
         interpolation="nearest",
         aspect="equal",
     )
+    _finish_fraction(plt, fig, ax, im, path, t, title)
+
+
+def save_mesh_fraction_png(
+    path: str | os.PathLike,
+    points: np.ndarray,
+    triangles: np.ndarray,
+    u: np.ndarray,
+    t: float,
+    title: str = "",
+) -> None:
+    """Picture of the bacteria fraction u = ρ_B/ρ on a triangular mesh at time t: each cell
+    (``triangles``, rows of three indices into ``points``, shape (n, 2)) drawn in its own
+    value."""
+    plt = _pyplot()
+    fig, ax = plt.subplots(figsize=(6.4, 5.5))
+    im = ax.tripcolor(
+        points[:, 0], points[:, 1], triangles, facecolors=u, cmap=black_yellow(), vmin=0,
+        vmax=1, shading="flat",
+    )  # fmt: skip
+    ax.set_aspect("equal")
+    _finish_fraction(plt, fig, ax, im, path, t, title)
+
+
+def _finish_fraction(plt, fig, ax, im, path, t: float, title: str) -> None:
+    """The colour bar, labels and title of a picture of ρ_B/ρ; write it (atomically), close it."""
     fig.colorbar(im, ax=ax, label=r"$\rho_B/\rho$", shrink=0.8)
     ax.set_xlabel("x")
     ax.set_ylabel("y")
@@ -152,9 +178,20 @@ def _panels(scene) -> tuple[list[tuple[str, str]], str, float]:
             ("speed", "front speed (µm/h)"),
             ("roughness", r"roughness $\sigma_f$ (µm)"),
         ]
+        if scene.initial.get("inoculum") == "point":  # a radial colony
+            cols = cols[:1] + [
+                ("radius_area", r"radius $R_A$ (µm)"), ("radial_speed", "radial speed (µm/h)"),
+                ("radial_roughness", r"roughness $\sigma_r$ (µm)"), ("branches", "branches"),
+            ]  # fmt: skip
         if k_div is None:
             return cols, "t (h)", 1.0
         return cols, r"$t\,k_{div}$", float(k_div)
+    if scene.domain.get("shape") == "disk":
+        cols = [
+            ("radius_area", r"radius $R_A = \sqrt{A/\pi}$"), ("radial_speed", "radial speed"),
+            ("radial_roughness", r"roughness $\sigma_r$"), ("branches", "branches"),
+        ]  # fmt: skip
+        return cols, "t", 1.0
     cols = [("front_position", "front position"), ("speed", "front speed"),
             ("roughness", r"roughness $\sigma_h$")]  # fmt: skip
     return cols, "t", 1.0
@@ -218,15 +255,16 @@ def observables_figure(curves: list[Curve], title: str = ""):
                 if np.isfinite(se).any():
                     ax.fill_between(x, y - se, y + se, color=colour, alpha=0.25, lw=0)
         th = theory_speeds(curve.scene)
-        if th and "speed" in present:
-            ax = axes[[p[0] for p in panels].index("speed")]
+        speed = "speed" if "speed" in present else "radial_speed"
+        if th and speed in present:
+            ax = axes[[p[0] for p in panels].index(speed)]
             v, lam = th["v_star"], th["lambda_star"]
             if ("v", v) not in refs:
                 refs[("v", v)] = colour
                 one = len({theory_speeds(c.scene).get("v_star") for c in curves}) == 1
                 ax.axhline(v, color="k" if one else colour, ls="--", lw=1,
                            label=f"$v^* = {v:.4g}$")  # fmt: skip
-            if th["mean_field"] and ("b", v, lam) not in refs:
+            if th["mean_field"] and speed == "speed" and ("b", v, lam) not in refs:
                 refs[("b", v, lam)] = colour
                 b = bramson_speed_samples(curve.t, v, lam)
                 one = len({tuple(theory_speeds(c.scene).values()) for c in curves}) == 1

@@ -118,14 +118,14 @@ from ..noise.keyed import keyed_demographic_step
 from ..noise.stream import demographic_step, noise_sigma
 from ..parallel.comm import SerialComm
 from ..parallel.ranks import Ranks, ranks_for
-from ..scene.schema import Scene, window_sizes
+from ..scene.schema import Scene, continuum_solver, window_sizes
 from ..scene.terms import Consumption, ContinuumSpec, Diffusion, Transfer
 from ..solvers import fvm, kernels
-from ..solvers.backends import choose_solver, describe_solver
+from ..solvers.backends import describe_solver
 from ..solvers.equations import make_equation
 from ..solvers.reports import FixUpLog
 from . import stepping
-from .observables import ContinuumSampler, bacteria_fraction, continuum_fields
+from .observables import ContinuumSampler, DiskSampler, bacteria_fraction, continuum_fields
 from .window import Window
 
 
@@ -141,6 +141,18 @@ def initial_fields(
     else:
         y = (gids // grid.nx + 0.5) * grid.dy
     rho_b = 0.5 * (1.0 - np.tanh(a * (y - b)))
+    return rho_b, C0 * (1.0 - rho_b)
+
+
+def disk_initial_fields(
+    grid: fvm.DiskGrid, C0: float, a: float, r0: float
+) -> tuple[np.ndarray, np.ndarray]:
+    r"""A round colony of radius ``r0`` at the centre of a disk, in the mesh's cell order.
+
+    :math:`\rho_B = \tfrac12[1 - \tanh(a(r - r_0))]`, :math:`c = C_0(1 - \rho_B)`,
+    :math:`r = |\bm x|` at the cell centroids.
+    """
+    rho_b = 0.5 * (1.0 - np.tanh(a * (np.hypot(grid.x, grid.y) - r0)))
     return rho_b, C0 * (1.0 - rho_b)
 
 
@@ -186,6 +198,42 @@ class WholeGrid:
     def scale_gain(self, f, k, w, wscale, gain_out, divisor) -> float:
         """`kernels.scale_gain` over the grid."""
         return kernels.scale_gain(f, k, w, wscale, gain_out, divisor)
+
+
+class MeshCells(WholeGrid):
+    r"""The cells of an unstructured mesh held whole by one process (a disk): every total is
+    weighted by the cell volumes V, :math:`\sum_i V_i f_i`, the quantity the finite-volume
+    operators conserve. Vectorised numpy; the uniform grids keep the compiled `kernels`."""
+
+    def __init__(self, volumes: np.ndarray) -> None:
+        super().__init__()
+        self.volumes = np.asarray(volumes, dtype=float)
+
+    def total(self, f: np.ndarray) -> float:
+        return float(np.dot(self.volumes, f))
+
+    def _weights(self, w: np.ndarray, wscale: float) -> np.ndarray:
+        return self.volumes if not w.size else self.volumes * (1.0 + wscale * w)
+
+    def clip_sum(self, f: np.ndarray, w: np.ndarray, wscale: float) -> float:
+        np.maximum(f, 0.0, out=f)
+        return float(np.dot(self._weights(w, wscale), f))
+
+    def weighted_total(self, f: np.ndarray, w: np.ndarray, wscale: float) -> float:
+        return float(np.dot(self._weights(w, wscale), f))
+
+    def raw_and_clip_sum(self, f: np.ndarray) -> tuple[float, float]:
+        raw = float(np.dot(self.volumes, f))
+        np.maximum(f, 0.0, out=f)
+        return raw, float(np.dot(self.volumes, f))
+
+    def scale_gain(self, f, k, w, wscale, gain_out, divisor) -> float:
+        f *= k
+        np.multiply(w, f, out=gain_out)
+        gain_out *= wscale
+        total = float(np.dot(self.volumes, gain_out))
+        gain_out /= divisor
+        return total
 
 
 class RankBlock(WholeGrid):
@@ -308,8 +356,11 @@ class ContinuumOutputs:
         """Lab-frame height of the grid's bottom edge (the window's offset; 0 without one)."""
         return self.window.y0 if self.window is not None else 0.0
 
-    def make_sampler(self) -> ContinuumSampler:
-        """The row sampler of ``observables.csv`` (`pdebact.models.observables`)."""
+    def make_sampler(self) -> ContinuumSampler | DiskSampler:
+        """The row sampler of ``observables.csv`` (`pdebact.models.observables`): the planar
+        columns, or on a disk the radial ones (`pdebact.models.radial`)."""
+        if isinstance(self.grid, fvm.DiskGrid):
+            return DiskSampler(self.grid)
         return ContinuumSampler(window=self.window is not None)
 
     def checked_fields(self) -> tuple[tuple[str, np.ndarray], ...]:
@@ -319,7 +370,9 @@ class ContinuumOutputs:
     def invariant(self) -> tuple[str, str, float]:
         r"""(name, rule, value) of the guarded total: :math:`\sum(\rho_B + c)`, conserved (with
         a window: the lab-frame plate, retired rows included and added far-field rows not)."""
-        mass = float((self.rho_b + self.c).sum())
+        volumes = getattr(self.grid, "volumes", None)  # a disk's cells differ in size
+        total = self.rho_b + self.c
+        mass = float(total.sum()) if volumes is None else float(np.dot(volumes, total))
         if self.window is not None:
             mass += self.window.mass_outside()
         return "total mass", "conserved", mass
@@ -336,7 +389,15 @@ class ContinuumOutputs:
         from ..io.pictures import save_fraction_png
 
         g = self.grid
-        u = bacteria_fraction(self.rho_b, self.c).reshape(g.ny, g.nx)
+        u = bacteria_fraction(self.rho_b, self.c)
+        if isinstance(g, fvm.DiskGrid):
+            from ..io.pictures import save_mesh_fraction_png
+            from ..io.vtk import mesh_geometry
+
+            points, blocks = mesh_geometry(g.mesh)
+            save_mesh_fraction_png(path, points, blocks[0][1], u, self.t, title=title)
+            return
+        u = u.reshape(g.ny, g.nx)
         save_fraction_png(path, u, g.Lx, g.Ly, self.t, title=title, y0=self.frame_y0)
 
     def write_final(self, out_dir) -> None:
@@ -359,18 +420,26 @@ class ContinuumModel(ContinuumOutputs):
         self.spec = spec
         d = scene.domain
         partitioned = scene.solver.backend == "petsc"
-        self.grid = fvm.rectangle(
-            d.Lx, d.Ly, d.nx, d.ny, periodic_x=d.boundary == "periodic-x", partitioned=partitioned
-        )
-        if partitioned:
-            ranks = ranks if ranks is not None else ranks_for("petsc")
-            self.block = RankBlock(ranks.comm, *fvm.local_block(self.grid))
-        else:
-            self.block = WholeGrid()
         ini = scene.initial
-        # the state: flat numpy arrays in FiPy order, of this process's cells (all of them unless
-        # partitioned); FiPy variables exist on the FiPy path only
-        self._rb, self._cc = initial_fields(self.grid, ini.C0, ini.a, ini.b, self.block.gids)
+        #: a round plate (``domain.shape = "disk"``): a Gmsh mesh, totals weighted by volume
+        self.disk = d.shape == "disk"
+        if self.disk:
+            self.grid = fvm.disk(d.radius, d.cell_size)
+            self.block = MeshCells(self.grid.volumes)
+            self._rb, self._cc = disk_initial_fields(self.grid, ini.C0, ini.a, ini.r0)
+        else:
+            self.grid = fvm.rectangle(
+                d.Lx, d.Ly, d.nx, d.ny, periodic_x=d.boundary == "periodic-x",
+                partitioned=partitioned,
+            )  # fmt: skip
+            if partitioned:
+                ranks = ranks if ranks is not None else ranks_for("petsc")
+                self.block = RankBlock(ranks.comm, *fvm.local_block(self.grid))
+            else:
+                self.block = WholeGrid()
+            # the state: flat numpy arrays in FiPy order, of this process's cells (all of them
+            # unless partitioned); FiPy variables exist on the FiPy path only
+            self._rb, self._cc = initial_fields(self.grid, ini.C0, ini.a, ini.b, self.block.gids)
         self._transfer = np.zeros_like(self._rb)
         self._spare: dict[str, np.ndarray] = {}  # the spectral layer's output arrays
         self._scratch = np.zeros(0)  # γ ρ_B, then max(c, 0), for the spectral solves
@@ -380,17 +449,13 @@ class ContinuumModel(ContinuumOutputs):
         if d.window:
             behind, ahead = window_sizes(d, scene.effects, ini.C0)
             self.window = Window(d.nx, d.ny, self.grid.dy, behind, ahead, ini.C0)
-        self.noise_sigma: float | None = None
+        #: σ of the noise step (an array on a disk, μ/√V per cell); None without noise
+        self.noise_sigma: float | np.ndarray | None = None
         if spec.noise is not None:
-            self.noise_sigma = noise_sigma(spec.noise.mu, spec.noise.scaling, self.grid.cell_volume)
-        nonlinear = any(
-            isinstance(t, Diffusion) and t.weight is not None for t in spec.terms["rho_b"]
-        )
+            volume = self.grid.volumes if self.disk else self.grid.cell_volume
+            self.noise_sigma = noise_sigma(spec.noise.mu, spec.noise.scaling, volume)
         sv = scene.solver
-        self.backend, self.linear_method = choose_solver(
-            sv.backend, sv.method, pulled=True, tolerance=sv.tolerance, sigma=self.noise_sigma,
-            dt=scene.dt, nonlinear=nonlinear, nx=d.nx,
-        )  # fmt: skip
+        self.backend, self.linear_method, _ = continuum_solver(d, sv, scene.effects, scene.dt)
 
         self.gamma = 0.0
         for term in spec.terms["c"]:

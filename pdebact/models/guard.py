@@ -33,8 +33,11 @@ ADVICE = "rerun with a smaller scene.dt or a finer grid (domain.nx, domain.ny)"
 def where(grid, bad: np.ndarray) -> str:
     """Where on the grid the mask ``bad`` is true: count and first cell centre."""
     k = int(np.flatnonzero(bad)[0])
-    x = (k % grid.nx + 0.5) * grid.dx
-    y = (k // grid.nx + 0.5) * grid.dy
+    if hasattr(grid, "volumes"):  # an unstructured mesh (a disk): its cell centroids
+        x, y = float(grid.x[k]), float(grid.y[k])
+    else:
+        x = (k % grid.nx + 0.5) * grid.dx
+        y = (k // grid.nx + 0.5) * grid.dy
     return f"in {int(bad.sum())} cells (first at x = {x:.4g}, y = {y:.4g})"
 
 

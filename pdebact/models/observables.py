@@ -22,6 +22,9 @@ fully colonised (u = 1), an exhausted uncolonised one as empty, so the front pos
 retired), and both
 ``mass_bacteria`` and ``mass_total`` add the retired :math:`\rho_B + c` (``mass_total`` thus grows
 by the far-field rows the window added ahead, :math:`C_0` each). ``window_y0`` is a column too.
+
+On a round plate (``domain.shape = "disk"``) the columns are the radial ones of
+`pdebact.models.radial` and the masses, every sum weighted by the cell areas (`DiskSampler`).
 """
 
 from __future__ import annotations
@@ -29,6 +32,8 @@ from __future__ import annotations
 import math
 
 import numpy as np
+
+from .radial import RADIAL_COLUMNS, RadialRow, angular_bins, outermost_crossing
 
 CONTINUUM_COLUMNS = ("t", "front_position", "speed", "roughness", "mass_bacteria", "mass_total")
 
@@ -137,3 +142,85 @@ class ContinuumSampler:
 
     def set_state(self, state) -> None:
         self._last = tuple(state) if len(state) else None
+
+
+#: the columns of a disk's ``observables.csv``: the radial ones of `pdebact.models.radial`
+DISK_COLUMNS = ("t",) + RADIAL_COLUMNS + ("mass_bacteria", "mass_total")
+
+
+class RaySampler:
+    r"""Samples a cell field of an unstructured mesh along rays from the centre.
+
+    ``n_rays`` rays at the angles :math:`\theta_k = 2\pi(k + \tfrac12)/n_{rays}` (the centres
+    of the angular bins of `pdebact.models.radial`), each sampled at radii ``j * dr`` up to the
+    rim. A sample is the linear interpolation of the cell values over the Delaunay triangle of
+    cell centroids that holds it (exact for a field linear in x and y); samples outside the
+    centroids' hull (within about half a cell of the rim) take the nearest cell's value. The
+    weights are computed once: sampling is one sparse product per call.
+    """
+
+    def __init__(self, x: np.ndarray, y: np.ndarray, radius: float, n_rays: int, dr: float):
+        from scipy import sparse
+        from scipy.spatial import Delaunay, cKDTree
+
+        self.n_rays, self.dr = int(n_rays), float(dr)
+        n_r = int(radius / dr) + 1
+        theta = 2.0 * np.pi * (np.arange(self.n_rays) + 0.5) / self.n_rays
+        r = np.arange(n_r) * dr
+        px = (np.cos(theta)[:, None] * r[None, :]).ravel()
+        py = (np.sin(theta)[:, None] * r[None, :]).ravel()
+        pts = np.column_stack([px, py])
+        centres = np.column_stack([x, y])
+        tri = Delaunay(centres)
+        simplex = tri.find_simplex(pts)
+        inside = simplex >= 0
+        rows = np.arange(pts.shape[0])
+        T = tri.transform[simplex[inside]]  # (m, 3, 2): the affine map to barycentric coords
+        b = np.einsum("mij,mj->mi", T[:, :2, :], pts[inside] - T[:, 2, :])
+        bary = np.column_stack([b, 1.0 - b.sum(axis=1)])
+        verts = tri.simplices[simplex[inside]]
+        _, nearest = cKDTree(centres).query(pts[~inside])
+        data = np.concatenate([bary.ravel(), np.ones(nearest.size)])
+        ri = np.concatenate([np.repeat(rows[inside], 3), rows[~inside]])
+        ci = np.concatenate([verts.ravel(), nearest])
+        self.weights = sparse.csr_matrix((data, (ri, ci)), shape=(pts.shape[0], x.size))
+        self.shape = (self.n_rays, n_r)
+
+    def __call__(self, f: np.ndarray) -> np.ndarray:
+        """The samples, shape ``(n_rays, n_r)``."""
+        return (self.weights @ f).reshape(self.shape)
+
+
+class DiskSampler:
+    """Computes one row of a disk's ``observables.csv`` (`DISK_COLUMNS`).
+
+    The colony's area is :math:`A = \\sum_i V_i u_i`; its boundary :math:`r(\\theta)` is the
+    outermost crossing of u = ½ along the rays of a `RaySampler` (one per angular bin of arc
+    ``cell_size`` at the rim, radial samples every quarter cell); the masses are
+    :math:`\\sum_i V_i \\rho_B` and :math:`\\sum_i V_i(\\rho_B + c)`.
+    """
+
+    columns = DISK_COLUMNS
+
+    def __init__(self, grid) -> None:
+        self.grid = grid
+        n_rays = angular_bins(grid.radius, grid.cell_size)
+        self.rays = RaySampler(grid.x, grid.y, grid.radius, n_rays, 0.25 * grid.cell_size)
+        self.radial = RadialRow()
+
+    def __call__(self, model) -> dict[str, float]:
+        vol = self.grid.volumes
+        rho_b, c = model.rho_b, model.c
+        u = bacteria_fraction(rho_b, c)
+        r_theta = outermost_crossing(self.rays(u), self.rays.dr)
+        row = {"t": float(model.t)}
+        row.update(self.radial(model.t, float(np.dot(vol, u)), r_theta))
+        row["mass_bacteria"] = float(np.dot(vol, rho_b))
+        row["mass_total"] = float(np.dot(vol, rho_b + c))
+        return row
+
+    def state(self) -> list[float]:
+        return self.radial.state()
+
+    def set_state(self, state) -> None:
+        self.radial.set_state(state)

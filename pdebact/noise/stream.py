@@ -126,7 +126,7 @@ def as_generator(seed: SeedLike = None) -> np.random.Generator:
     )
 
 
-def noise_sigma(mu: float, scaling: str, cell_volume: float) -> float:
+def noise_sigma(mu: float, scaling: str, cell_volume: float | np.ndarray) -> float | np.ndarray:
     r"""Per-cell noise amplitude :math:`\sigma` for the noise strength :math:`\mu`.
 
     Parameters
@@ -140,23 +140,37 @@ def noise_sigma(mu: float, scaling: str, cell_volume: float) -> float:
         site, as in the paper (the result then depends on the grid). ``"continuum"``:
         :math:`\sigma = \mu/\sqrt{V_\text{cell}}`, the grid-independent discretisation of
         space-time white noise (a cell average of white noise has variance :math:`1/V_\text{cell}`).
-    cell_volume : float
-        Volume (area in 2D, length in 1D) of one mesh cell, > 0, in length^d.
+    cell_volume : float or ndarray
+        Volume (area in 2D, length in 1D) of one mesh cell, > 0, in length^d; or the volume of
+        every cell of an unstructured mesh (``"continuum"`` only: one noise per site means
+        nothing on cells of unequal sizes).
 
     Returns
     -------
-    float
-        :math:`\sigma` to pass to :func:`dornic` or :func:`demographic_step`.
+    float or ndarray
+        :math:`\sigma` (per cell for an array of volumes) to pass to :func:`dornic` or
+        :func:`demographic_step`.
 
     Raises
     ------
     ValueError
-        Unknown ``scaling``, ``mu < 0``, or a non-positive or non-finite ``cell_volume``.
+        Unknown ``scaling``, ``mu < 0``, a non-positive or non-finite ``cell_volume``, or
+        volumes per cell with ``"lattice"``.
     """
     mu = float(mu)
-    cell_volume = float(cell_volume)
     if not (math.isfinite(mu) and mu >= 0.0):
         raise ValueError(f"noise strength mu must be finite and >= 0, got {mu}")
+    if np.ndim(cell_volume):
+        vol = np.asarray(cell_volume, dtype=float)
+        if not (np.all(np.isfinite(vol)) and np.all(vol > 0.0)):
+            raise ValueError("cell volumes must be finite and > 0")
+        if scaling != "continuum":
+            raise ValueError(
+                f"noise scaling {scaling!r} with a volume per cell: only 'continuum' is defined "
+                "on cells of unequal sizes"
+            )
+        return mu / np.sqrt(vol)
+    cell_volume = float(cell_volume)
     if not (math.isfinite(cell_volume) and cell_volume > 0.0):
         raise ValueError(f"cell_volume must be finite and > 0, got {cell_volume}")
     if scaling == "lattice":

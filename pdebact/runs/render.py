@@ -14,8 +14,10 @@ import os
 import shutil
 from pathlib import Path
 
+import numpy as np
+
 from ..errors import SceneError
-from ..io.pictures import save_colony_png, save_fraction_png
+from ..io.pictures import save_colony_png, save_fraction_png, save_mesh_fraction_png
 from ..io.vtk import read_pvd
 from .results import read_cells_frame as _cells
 from .results import read_run_scene as _scene
@@ -62,6 +64,10 @@ def render(
                 scene.initial.d0, cells["growth_rate"], data["c"].reshape(d.ny, d.nx),
                 d.Lx, d.Ly, t, title=scene.name,
             )  # fmt: skip
+        elif d.get("shape", "rectangle") == "disk":  # drawn on the frame's own triangles
+            m = meshio.read(path)
+            tri = np.concatenate([c.data for c in m.cells if c.type == "triangle"])
+            save_mesh_fraction_png(png, m.points, tri, data["u"], t, title=scene.name)
         else:
             u = data["u"].reshape(d.ny, d.nx)
             save_fraction_png(png, u, d.Lx, d.Ly, t, title=scene.name)

@@ -95,7 +95,8 @@ class Frame:
     t : float
         Simulated time.
     fields : dict of str to ndarray
-        Cell fields, each of shape ``(ny, nx)`` (row j at height y_j): continuum ``rho_B``,
+        Cell fields, each of shape ``(ny, nx)`` (row j at height y_j; on a disk flat, in the
+        mesh's cell order): continuum ``rho_B``,
         ``c``, ``rho`` = ρ_B + c and ``u`` = ρ_B/ρ; agents ``c`` and, from a VTK frame,
         ``cell_area_fraction``.
     cells : dict of str to ndarray or None
@@ -170,8 +171,11 @@ class Frames(Sequence):
             raise IndexError("the run has no frames")
         return self[int(np.argmin(np.abs(self.times - t)))]
 
-    def _shape(self) -> tuple[int, int]:
+    def _shape(self) -> tuple[int, ...]:
+        """(ny, nx) of a grid; (-1,) on a disk, whose fields stay flat in the mesh's order."""
         d = self._run.scene.domain
+        if d.get("shape", "rectangle") == "disk":
+            return (-1,)
         return d.ny, d.nx
 
     def _load_vtk(self, i: int) -> Frame:

@@ -76,10 +76,20 @@ SOLVER_SCHEMA = {
 }
 
 CONTINUUM_DOMAIN = {
-    "Lx": Param("float", bound="positive", doc="width, length units"),
-    "Ly": Param("float", bound="positive", doc="height, length units"),
-    "nx": Param("int", bound="positive", doc="cells along x"),
-    "ny": Param("int", bound="positive", doc="cells along y"),
+    "shape": Param(
+        "str",
+        default="rectangle",
+        choices=("rectangle", "disk"),
+        doc='"rectangle" (a grid of nx × ny cells) or "disk" (a round plate meshed by Gmsh)',
+    ),  # fmt: skip
+    "Lx": Param("float", default=None, bound="positive", doc="rectangle: width, length units"),
+    "Ly": Param("float", default=None, bound="positive", doc="rectangle: height, length units"),
+    "nx": Param("int", default=None, bound="positive", doc="rectangle: cells along x"),
+    "ny": Param("int", default=None, bound="positive", doc="rectangle: cells along y"),
+    "radius": Param("float", default=None, bound="positive", doc="disk: radius, length units"),
+    "cell_size": Param(
+        "float", default=None, bound="positive", doc="disk: target edge of the triangles"
+    ),
     "boundary": Param(
         "str", default="neumann", choices=("neumann", "periodic-x"), doc="boundaries"
     ),
@@ -105,7 +115,19 @@ CONTINUUM_INITIAL = {
     "a": Param(
         "float", default=20.0, bound="positive", doc="steepness of the tanh front, 1/length"
     ),
-    "b": Param("float", default=1.0, doc="initial front position y"),
+    "b": Param("float", default=1.0, doc="rectangle: initial front position y"),
+    "r0": Param(
+        "float",
+        default=None,
+        bound="positive",
+        doc="disk: radius of the initial colony at the centre (default radius/10)",
+    ),  # fmt: skip
+}
+
+#: the domain keys of each continuum shape (the others are refused)
+SHAPE_KEYS = {
+    "rectangle": ("Lx", "Ly", "nx", "ny"),
+    "disk": ("radius", "cell_size"),
 }
 
 AGENT_DOMAIN = {
@@ -118,9 +140,31 @@ AGENT_DOMAIN = {
 
 AGENT_INITIAL = {
     "C0": Param("float", bound="nonnegative", doc="initial nutrient (half-saturation units)"),
-    "inoculum": Param("str", default="line", choices=("line", "cells"), doc="initial cells"),
-    "n_cells": Param("int", default=300, bound="positive", doc="line: number of cells"),
-    "y0": Param("float", default=None, doc="line: height of the line, µm (default Ly/2)"),
+    "inoculum": Param(
+        "str",
+        default="line",
+        choices=("line", "cells", "point"),
+        doc='"line" (cells on a line), "cells" (given one by one), "point" (from a point)',
+    ),
+    "n_cells": Param(
+        "int",
+        default=None,
+        bound="positive",
+        doc="line: number of cells (default 300); point: number of cells (default 1)",
+    ),
+    "x0": Param("float", default=None, doc="point: x of the inoculum centre, µm (default Lx/2)"),
+    "y0": Param(
+        "float",
+        default=None,
+        doc="line: height of the line; point: y of the inoculum centre; µm (default Ly/2)",
+    ),
+    "spread": Param(
+        "float",
+        default=None,
+        bound="nonnegative",
+        doc="point: radius of the disk the cells are placed in uniformly, µm (default 0 for one "
+        "cell, at the centre; l_max for more)",
+    ),
     "strip": Param(
         "float", default=None, bound="positive", doc="line: strip height (default l_max)"
     ),
@@ -454,6 +498,7 @@ def scene_from_dict(
         raise SceneError("scene.dt", f"is longer than scene.t_end ({dt} > {t_end})")
 
     if kind == "continuum":
+        _check_shape(domain, initial, solver, effects, raw.get("initial", {}))
         _check_continuum(domain, initial, check_memory, solver, effects, float(dt))
     else:
         if solver["backend"] == "petsc":
@@ -463,7 +508,7 @@ def scene_from_dict(
             )
         if solver["time_order"] != 1:
             raise SceneError("solver.time_order", "applies to continuum scenes only (keep 1)")
-        _check_agents(domain, initial, effects, float(dt), raw.get("initial", {}))
+        _check_agents(domain, initial, effects, float(dt), raw.get("initial", {}), float(t_end))
 
     return Scene(
         name=name,
@@ -489,18 +534,33 @@ def continuum_solver(
     from ..solvers.backends import choose_solver
 
     nonlinear = bool(effects.get("bacteria_diffusion", {}).get("nonlinear", False))
+    disk = domain.get("shape", "rectangle") == "disk"
     sigma = None
     if "noise" in effects and solver["method"] == "auto":
         from ..noise.stream import noise_sigma
 
         noise = effects["noise"]
-        cell = (domain["Lx"] / domain["nx"]) * (domain["Ly"] / domain["ny"])
+        # a disk's triangles: the smallest cells have the largest sigma (about the mean area)
+        cell = (domain["Lx"] / domain["nx"]) * (domain["Ly"] / domain["ny"]) if not disk else (
+            0.25 * math.sqrt(3.0) * domain["cell_size"] ** 2
+        )  # fmt: skip
         sigma = noise_sigma(noise["mu"], noise.get("scaling", "lattice"), cell)
     backend, method = choose_solver(
-        solver["backend"], solver["method"], pulled=True, tolerance=solver["tolerance"],
-        sigma=sigma, dt=dt, nonlinear=nonlinear, nx=domain["nx"],
+        "fipy" if disk and solver["backend"] == "auto" else solver["backend"], solver["method"],
+        pulled=True, tolerance=solver["tolerance"], sigma=sigma, dt=dt, nonlinear=nonlinear,
+        nx=domain["nx"] if not disk else 2,
     )  # fmt: skip
     return backend, method, nonlinear
+
+
+def continuum_cells(domain: Mapping) -> int:
+    """Number of cells of a continuum domain. A disk's is estimated before it is meshed
+    (`pdebact.solvers.fvm.disk`): πR² over the area √3 h²/4 of an equilateral triangle of side
+    h (measured: 2–8 % fewer than Gmsh makes for R/h = 10 … 100)."""
+    if domain.get("shape", "rectangle") == "disk":
+        r, h = domain["radius"], domain["cell_size"]
+        return int(math.pi * r**2 / (0.25 * math.sqrt(3.0) * h**2)) + 1
+    return domain["nx"] * domain["ny"]
 
 
 def memory_needed(domain: Mapping, solver: Mapping, effects: Mapping, dt: float) -> int:
@@ -511,15 +571,62 @@ def memory_needed(domain: Mapping, solver: Mapping, effects: Mapping, dt: float)
     per_cell = bytes_per_cell(
         *continuum_solver(domain, solver, effects, dt), time_order=solver.get("time_order", 1)
     )
-    return domain["nx"] * domain["ny"] * per_cell
+    return continuum_cells(domain) * per_cell
 
 
 _BACKEND_NAMES = {"spectral": "the spectral solver", "fipy": "the FiPy solver", "petsc": "FiPy"}
 
 
+def _check_shape(
+    domain: dict, initial: dict, solver: dict, effects: dict, given_initial: Mapping
+) -> None:
+    """The keys of the domain's shape are given and the others are not; what a disk allows."""
+    shape = domain["shape"]
+    for other, keys in SHAPE_KEYS.items():
+        for key in keys:
+            if other == shape and domain[key] is None:
+                raise SceneError(f"domain.{key}", f"is required with domain.shape = {shape!r}")
+            if other != shape and domain[key] is not None:
+                raise SceneError(f"domain.{key}", f"applies to domain.shape = {other!r} only")
+    if shape == "rectangle":
+        if initial["r0"] is not None:
+            raise SceneError("initial.r0", 'applies to domain.shape = "disk" only (use initial.b)')
+        return
+    if "b" in given_initial:
+        raise SceneError("initial.b", "applies to rectangles; a disk's colony has initial.r0")
+    initial["b"] = None  # not a disk's key: left out of the resolved scene
+    R, h = domain["radius"], domain["cell_size"]
+    if h > 0.25 * R:
+        raise SceneError("domain.cell_size", f"must be at most radius/4 = {0.25 * R:g}")
+    if initial["r0"] is None:
+        initial["r0"] = 0.1 * R
+    if not initial["r0"] < R:
+        raise SceneError("initial.r0", f"must be less than domain.radius = {R:g}")
+    if domain["boundary"] != "neumann":
+        raise SceneError("domain.boundary", 'a disk has a no-flux rim: keep "neumann"')
+    if domain["window"]:
+        raise SceneError("domain.window", "follows a planar front: not available on a disk")
+    if solver["backend"] not in ("auto", "fipy"):
+        raise SceneError(
+            "solver.backend", 'a disk is an unstructured mesh: FiPy solves it ("auto" or "fipy")'
+        )
+    if solver["time_order"] != 1:
+        raise SceneError("solver.time_order", "a disk runs the first-order step (keep 1)")
+    noise = effects.get("noise")
+    if noise is not None and noise.get("scaling", "lattice") != "continuum":
+        raise SceneError(
+            "effects.noise.scaling",
+            'must be "continuum" on a disk (one noise per lattice site has no meaning on '
+            "triangles of unequal areas; σ = μ/√V per cell)",
+        )
+
+
 def _check_continuum(
     domain: dict, initial: dict, check_memory: bool, solver: dict, effects: dict, dt: float
 ) -> None:
+    if domain["shape"] == "disk":
+        _check_memory(domain, check_memory, solver, effects, dt, 1.0)
+        return
     if domain["boundary"] == "periodic-x" and domain["nx"] < 3:
         raise SceneError("domain.nx", "a periodic-x grid needs at least 3 cells across")
     if not 0.0 <= initial["b"] <= domain["Ly"]:
@@ -536,17 +643,30 @@ def _check_continuum(
         from ..parallel.comm import launched_ranks, launched_ranks_here
 
         share = launched_ranks_here() / launched_ranks()
-    if check_memory:
-        need = memory_needed(domain, solver, effects, dt) * share
-        have = _memory_available()
-        if need > have:
-            here = " on this machine (its share of the MPI ranks)" if share < 1 else ""
-            with_ = _BACKEND_NAMES[continuum_solver(domain, solver, effects, dt)[0]]
-            raise SceneError(
-                "domain",
-                f"a {domain['nx']}x{domain['ny']} grid needs about {need / 2**30:.1f} GiB{here} "
-                f"with {with_}, but {have / 2**30:.1f} GiB is available",
-            )
+    _check_memory(domain, check_memory, solver, effects, dt, share)
+
+
+def _check_memory(
+    domain: dict, check_memory: bool, solver: dict, effects: dict, dt: float, share: float
+) -> None:
+    """Refuse a continuum grid that needs more memory than is available (``share``: the part of
+    the grid on this machine)."""
+    if not check_memory:
+        return
+    need = memory_needed(domain, solver, effects, dt) * share
+    have = _memory_available()
+    if need > have:
+        here = " on this machine (its share of the MPI ranks)" if share < 1 else ""
+        with_ = _BACKEND_NAMES[continuum_solver(domain, solver, effects, dt)[0]]
+        what = (
+            f"a {domain['nx']}x{domain['ny']} grid" if domain["shape"] == "rectangle"
+            else f"a disk of about {continuum_cells(domain)} cells"
+        )  # fmt: skip
+        raise SceneError(
+            "domain",
+            f"{what} needs about {need / 2**30:.1f} GiB{here} with {with_}, but "
+            f"{have / 2**30:.1f} GiB is available",
+        )
 
 
 def window_defaults(effects: Mapping, C0: float) -> tuple[float, float]:
@@ -642,9 +762,12 @@ def _require_keyed_noise(effects: dict, why: str) -> None:
         raise SceneError("effects.noise.generator", f'must be "keyed" {why}')
 
 
-def _check_agents(domain: dict, initial: dict, effects: dict, dt: float, given: Mapping) -> None:
+def _check_agents(
+    domain: dict, initial: dict, effects: dict, dt: float, given: Mapping, t_end: float = 0.0
+) -> None:
     """Check an agent scene; ``given`` is the ``[initial]`` table as written (before defaults),
-    so that cells given without an ``inoculum`` mean ``inoculum = "cells"``."""
+    so that cells given without an ``inoculum`` mean ``inoculum = "cells"``; ``t_end`` (h) is
+    the time a point inoculum's colony must stay clear of its periodic images until."""
     if initial["cells"] is not None and "inoculum" not in given:
         initial["inoculum"] = "cells"
     Lx, Ly, d0 = domain["Lx"], domain["Ly"], initial["d0"]
@@ -662,6 +785,8 @@ def _check_agents(domain: dict, initial: dict, effects: dict, dt: float, given: 
         raise SceneError("initial.length", f"must not exceed effects.growth.l_max = {l_max}")
     if 2.0 * (initial["length"] + d0) > min(Lx, Ly):
         raise SceneError("domain", "the box must be at least twice as long as a cell plus d0")
+    if initial["n_cells"] is None:
+        initial["n_cells"] = 1 if initial["inoculum"] == "point" else 300
     if initial["inoculum"] == "cells":
         if initial["cells"] is None:
             raise SceneError("initial.cells", 'is required with inoculum = "cells"')
@@ -672,12 +797,15 @@ def _check_agents(domain: dict, initial: dict, effects: dict, dt: float, given: 
                 )
             if ln < 0 or ("growth" in effects and ln > l_max):
                 raise SceneError(f"initial.cells[{i}]", f"length {ln} is not in [0, l_max]")
+    elif initial["cells"] is not None:
+        raise SceneError(
+            "initial.cells",
+            f'is given but initial.inoculum = "{initial["inoculum"]}" says otherwise (drop one of '
+            "the two)",
+        )
+    elif initial["inoculum"] == "point":
+        _check_point_inoculum(domain, initial, effects, l_max, t_end)
     else:
-        if initial["cells"] is not None:
-            raise SceneError(
-                "initial.cells",
-                'is given but initial.inoculum = "line" says otherwise (drop one of the two)',
-            )
         if initial["y0"] is None:
             initial["y0"] = 0.5 * Ly
         if not 0.0 <= initial["y0"] < Ly:
@@ -694,10 +822,110 @@ def _check_agents(domain: dict, initial: dict, effects: dict, dt: float, given: 
             )
 
 
+def _check_point_inoculum(
+    domain: dict, initial: dict, effects: dict, l_max: float, t_end: float
+) -> None:
+    """Defaults and refusals of ``inoculum = "point"``: the centre inside the box, and a colony
+    that stays clear of its own periodic images until ``t_end`` (`point_colony_reach`)."""
+    Lx, Ly = domain["Lx"], domain["Ly"]
+    if initial["x0"] is None:
+        initial["x0"] = 0.5 * Lx
+    if initial["y0"] is None:
+        initial["y0"] = 0.5 * Ly
+    if not 0.0 <= initial["x0"] < Lx:
+        raise SceneError("initial.x0", f"must lie inside the box [0, {Lx})")
+    if not 0.0 <= initial["y0"] < Ly:
+        raise SceneError("initial.y0", f"must lie inside the box [0, {Ly})")
+    if initial["spread"] is None:
+        initial["spread"] = 0.0 if initial["n_cells"] == 1 else l_max
+    seam = seam_margin(l_max, initial["d0"])
+    room = 0.5 * min(Lx, Ly) - seam  # how far a cell centre may go from the centre
+    key = "domain.Lx" if Lx <= Ly else "domain.Ly"
+    if initial["spread"] > room:
+        raise SceneError(
+            "initial.spread",
+            f"the inoculum disk (radius {initial['spread']:g} µm) comes within l_max + d0 = "
+            f"{seam:g} µm of the box's periodic seam, half a box ({0.5 * min(Lx, Ly):g} µm) from "
+            "its centre; make it smaller or the box larger",
+        )
+    reach = point_colony_reach(domain, initial, effects, t_end)
+    if reach > room:
+        raise SceneError(
+            key,
+            f"a colony from a point may grow to a radius of {reach:.4g} µm by scene.t_end = "
+            f"{t_end:g} h (point_colony_reach), more than half the box less l_max + d0 "
+            f"({room:.4g} µm), where it would meet its periodic image; make the box at least "
+            f"{2.0 * (reach + seam):.4g} µm wide and high, or shorten scene.t_end",
+        )
+
+
+def point_colony_reach(domain: Mapping, initial: Mapping, effects: Mapping, t: float) -> float:
+    r"""An upper bound (µm) of the radius of a colony from a point at time ``t`` (h), from the
+    growth law: the refusal of a box the colony could wrap round in (docs/guide.md, "Agents
+    from a point").
+
+    The bound is :math:`s + l_{max} + \sqrt{A/\pi}`, ``spread`` s and a cell length round the
+    disk of the colony's largest possible cell area A, the least of:
+
+    - **unconstrained growth**: growth does not depend on pressure and the nutrient never
+      exceeds :math:`C_0`, so the number of cells grows at most like a nutrient-rich colony's,
+      at the Malthusian rate r of the growth-then-division cycle at :math:`f(C_0)`
+      (`particles.population_growth_rate`): :math:`N \le K n e^{rt}` with :math:`K = 5`, above
+      the 99.9 % quantile (4.5) of :math:`N e^{-rt}` for one newborn cell; no cell is larger
+      than :math:`A_{max} = \pi r_0^2 + 2 r_0 l_{max}`, so :math:`A \le K n A_{max} e^{rt}`;
+    - **the nutrient** (with ``consumption``): a cell's area grows at :math:`\alpha f A_i`
+      (:math:`\alpha = 2 r_0\phi/\bar A`) while it takes up :math:`k_c A_i f`, growing or
+      not, so every µm² of cells grown took :math:`k_c/\alpha` of nutrient, and the box holds
+      :math:`C_0 L_x L_y`: :math:`A \le n A_{max} + (\alpha/k_c) C_0 L_x L_y`.
+
+    It bounds a compact colony; a fingered one reaches further than its area's disk, and the
+    run stops if it reaches the box's seam (`pdebact.models.agents.AgentModel.check_state`).
+
+    Parameters
+    ----------
+    domain, initial, effects : mapping
+        The resolved ``[domain]`` (``Lx``, ``Ly``), ``[initial]`` (``C0``, ``n_cells``,
+        ``spread``, ``d0``, ``length``) and effect tables (``growth``, ``consumption``; their
+        defaults where absent).
+    t : float
+        Time (h).
+
+    Returns
+    -------
+    float
+        The bound, µm.
+    """
+    import particles
+
+    growth = effects.get("growth")
+    d0, n, spread = initial["d0"], initial["n_cells"], initial["spread"]
+    if growth is None:  # the cells do not grow: the mechanics at most packs them
+        length = initial["length"]
+        area = n * (math.pi * 0.25 * d0 * d0 + d0 * length)
+        return spread + length + math.sqrt(area / math.pi)
+    defaults = {k: p.default for k, p in _effects.AgentGrowth.params.items()}
+    g = {**defaults, **growth}
+    params = particles.CellParams(d0=d0, l_max=g["l_max"], phi=g["phi"], k_div=g["k_div"])
+    r = particles.population_growth_rate(params, initial["C0"])
+    a_max = float(params.area(params.l_max))
+    area = math.inf if r * t > 700 else GROWTH_QUANTILE * n * a_max * math.exp(r * t)
+    if "consumption" in effects:
+        alpha = 2.0 * params.r0 * params.phi / params.area_mean  # 1/h
+        fed = alpha / effects["consumption"]["k_c"] * initial["C0"] * domain["Lx"] * domain["Ly"]
+        area = min(area, n * a_max + fed)
+    return spread + params.l_max + math.sqrt(area / math.pi)
+
+
+#: `point_colony_reach`: the factor over n e^{rt} that bounds the number of cells
+GROWTH_QUANTILE = 5.0
+
+
 def seam_margin(l_max: float, d0: float) -> float:
     """How close (µm) a cell centre of a colony grown from a line may come to the periodic seam
-    y = 0 = L_y of its box before its upper and lower fronts can no longer be told apart.
-    (Cells given one by one may sit anywhere: their front is the caller's to interpret.)"""
+    y = 0 = L_y of its box before its upper and lower fronts can no longer be told apart; and a
+    colony grown from a point to the box's edges half a box from its centre (x0 ± Lx/2,
+    y0 ± Ly/2), where it meets its periodic images. (Cells given one by one may sit anywhere:
+    their front is the caller's to interpret.)"""
     return l_max + d0
 
 

@@ -123,6 +123,91 @@ def rectangle(
     return Grid(float(Lx), float(Ly), int(nx), int(ny), bool(periodic_x), mesh, bool(periodic_y))
 
 
+@dataclass(frozen=True)
+class DiskGrid:
+    """An unstructured triangular mesh of the disk of ``radius`` centred at the origin.
+
+    Cell arrays are flat in the mesh's cell order; ``volumes``, ``x`` and ``y`` give each cell's
+    area and centroid. ``cell_size`` is the target edge length the mesh was made with.
+    """
+
+    radius: float
+    cell_size: float
+    mesh: object
+    volumes: np.ndarray
+    x: np.ndarray
+    y: np.ndarray
+    periodic_x: bool = False
+    periodic_y: bool = False
+
+    @property
+    def n_cells(self) -> int:
+        return int(self.volumes.size)
+
+    @property
+    def area(self) -> float:
+        """Area of the meshed polygon (slightly less than πR²)."""
+        return float(self.volumes.sum())
+
+    @property
+    def cell_volume(self) -> float:
+        """Mean cell area."""
+        return self.area / self.n_cells
+
+
+#: the Gmsh geometry of a disk: four quarter circles about the origin, target edge length h
+_DISK_GEO = """\
+h = {h!r};
+R = {R!r};
+Point(1) = {{0, 0, 0, h}};
+Point(2) = {{R, 0, 0, h}};
+Point(3) = {{0, R, 0, h}};
+Point(4) = {{-R, 0, 0, h}};
+Point(5) = {{0, -R, 0, h}};
+Circle(6) = {{2, 1, 3}};
+Circle(7) = {{3, 1, 4}};
+Circle(8) = {{4, 1, 5}};
+Circle(9) = {{5, 1, 2}};
+Curve Loop(10) = {{6, 7, 8, 9}};
+Plane Surface(11) = {{10}};
+"""
+
+
+def _gmsh_command() -> None:
+    """Make sure FiPy finds the ``gmsh`` command: PyPI's gmsh wheel installs it beside the
+    Python that runs pdebact, which is not on PATH when a virtual environment is used without
+    activating it."""
+    import os
+    import shutil
+    import sys
+    import sysconfig
+
+    if shutil.which("gmsh"):
+        return
+    scripts = sysconfig.get_path("scripts")
+    here = os.path.dirname(sys.executable)
+    for folder in (scripts, here):
+        if folder and os.path.exists(os.path.join(folder, "gmsh")):
+            # the wheel's gmsh script starts "#!/usr/bin/env python": this folder's python first
+            os.environ["PATH"] = folder + os.pathsep + os.environ.get("PATH", "")
+            return
+    raise RuntimeError(
+        'domain.shape = "disk" needs Gmsh: pip install "pdebact[dish]" (the gmsh wheel)'
+    )
+
+
+def disk(radius: float, cell_size: float) -> DiskGrid:
+    """A disk of ``radius`` meshed by Gmsh into triangles of edge about ``cell_size``, as FiPy's
+    ``Gmsh2D`` (no-flux boundary; the same mesh for the same Gmsh version and arguments)."""
+    _gmsh_command()
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # Gmsh's and FiPy's chatter about versions
+        mesh = fp.Gmsh2D(_DISK_GEO.format(h=float(cell_size), R=float(radius)))
+    x, y = (np.array(a, dtype=float) for a in mesh.cellCenters.value)
+    vol = np.array(mesh.cellVolumes, dtype=float)
+    return DiskGrid(float(radius), float(cell_size), mesh, vol, x, y)
+
+
 def local_block(grid: Grid) -> tuple[np.ndarray, slice]:
     """This process's cells of a (partitioned) grid.
 
@@ -266,6 +351,9 @@ class ImplicitEquation:
         self.fallbacks = 0  # steps solved by LU after CG broke down
         self._solver = None
         self._equation = None
+        # the mean cell volume: FiPy's system in the model's scaling, exactly on a uniform grid;
+        # on an unstructured mesh the relative residual and mass budget are scale-free anyway
+        self._volume = float(np.mean(np.asarray(var.mesh.cellVolumes)))
         if diffusion is not None:
             rhs = fp.DiffusionTerm(coeff=diffusion, var=var)
             if sink is not None:
@@ -332,7 +420,7 @@ class ImplicitEquation:
             self._equation.solve(var=self.var, dt=dt, solver=solver)
         conv = solver.convergence
         got = solver.measured
-        scale = dt / float(np.asarray(self.var.mesh.cellVolumes).flat[0])
+        scale = dt / self._volume  # FiPy's rows are V_i/dt times the model's
         direct = method == "lu"
         r0 = got["r0"]
         residual, allowed = None, 0.0
