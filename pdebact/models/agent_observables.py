@@ -12,6 +12,13 @@ r"""Measurements of an agent colony, as the paper defines them.
 
 The paper's colony speed :math:`V = (1/(2L_x))\,dA_C/dt` per front (it grows up and down) follows
 from ``covered_area``; the validation scripts report it next to ``speed``.
+
+A colony from a point (``initial.inoculum = "point"``) adds the radial columns of
+`pdebact.models.radial` (`RADIAL_COLUMNS`, after these): the area radius from
+:math:`A_C`, and the boundary :math:`r(\theta)` as the largest distance of a cell centre from the
+inoculum centre (minimum image) per angular bin, the bins' arc at the area radius
+:math:`R_A` being about the same :math:`l_d` as the planar front's x-bins
+(`radial.angular_bins`).
 """
 
 from __future__ import annotations
@@ -19,6 +26,8 @@ from __future__ import annotations
 import math
 
 import numpy as np
+
+from . import radial as _radial_module
 
 AGENT_COLUMNS = (
     "t", "n_cells", "covered_area", "front_position", "speed", "roughness", "cell_density",
@@ -38,12 +47,20 @@ def bin_front_heights(x: np.ndarray, y: np.ndarray, Lx: float, width: float) -> 
 
 
 class AgentSampler:
-    """Computes one row of an agent run's ``observables.csv``."""
+    """Computes one row of an agent run's ``observables.csv``.
 
-    columns = AGENT_COLUMNS
+    Parameters
+    ----------
+    radial : bool
+        Add the radial columns (`pdebact.models.radial.RADIAL_COLUMNS`) about the model's
+        inoculum centre (``model.centred()``): a point inoculum.
+    """
 
-    def __init__(self) -> None:
+    def __init__(self, radial: bool = False) -> None:
         self._last: tuple[float, float] | None = None
+        self.radial = radial
+        self._radial = _radial_module.RadialRow() if radial else None
+        self.columns = AGENT_COLUMNS + (_radial_module.RADIAL_COLUMNS if radial else ())
 
     def __call__(self, model) -> dict[str, float]:
         st, p = model.cells, model.params
@@ -56,7 +73,7 @@ class AgentSampler:
             speed = (xf - self._last[1]) / (model.t - self._last[0])
         self._last = (model.t, xf)
         area = model.covered_area()
-        return {
+        row = {
             "t": float(model.t),
             "n_cells": int(st.n),
             "covered_area": area,
@@ -66,9 +83,29 @@ class AgentSampler:
             "cell_density": st.n / area if area > 0 else math.nan,
             "nutrient_total": float(model.c.sum() * model.grid.cell_volume),
         }
+        if self._radial is not None:
+            row.update(self._radial(model.t, area, radial_boundary(model, area, width)))
+        return row
 
     def state(self) -> list[float]:
-        return [] if self._last is None else list(self._last)
+        """The memory of the speeds, as floats for the checkpoint: ``[t, front]`` of the last
+        sample (empty before the first), then the radial row's ``[t, R_A]``."""
+        own = [] if self._last is None else list(self._last)
+        return own + (self._radial.state() if self._radial is not None else [])
 
     def set_state(self, state) -> None:
-        self._last = tuple(state) if len(state) else None
+        """Restore `state` output (a sampler without the radial columns reads the first two)."""
+        state = list(state)
+        self._last = tuple(state[:2]) if len(state) else None
+        if self._radial is not None:
+            self._radial.set_state(state[2:4])
+
+
+def radial_boundary(model, area: float, width: float) -> np.ndarray:
+    """The boundary r(θ) (µm) of a colony from a point: per angular bin (`radial.angular_bins`
+    at the area radius of ``area``, arcs about ``width`` long) the largest distance of a cell
+    centre from the inoculum centre (NaN for an empty bin)."""
+    dx, dy = model.centred()
+    r, theta = _radial_module.polar(dx, dy, (0.0, 0.0))
+    n_bins = _radial_module.angular_bins(_radial_module.area_radius(area), width)
+    return _radial_module.bin_max_radius(r, theta, n_bins)

@@ -33,6 +33,12 @@ if its effect is in the scene:
    the run (`pdebact.solvers.reports.FixUpLog`).
 
 Random numbers (inoculum, division decisions and kicks) come from streams of the scene seed.
+
+A point inoculum (``initial.inoculum = "point"``) grows a colony about ``(x0, y0)`` in the
+periodic box; the scene is refused when the colony could reach its periodic images before
+``t_end`` (`pdebact.scene.schema.point_colony_reach`), and the run stops (`check_state`) when a
+cell centre comes within ``seam_margin`` of the box edges half a box from the centre. Its
+``observables.csv`` adds the radial columns of `pdebact.models.radial`.
 """
 
 from __future__ import annotations
@@ -96,13 +102,26 @@ MECHANICS_KEYS = ("E", "zeta", "tolerance", "max_move")
 
 
 def inoculum(scene: Scene, rng: np.random.Generator) -> particles.CellState:
-    """The initial cells: the paper's line inoculum, or the scene's explicit list."""
+    """The initial cells: the paper's line inoculum, a point inoculum, or the scene's explicit
+    list.
+
+    A point inoculum places ``n_cells`` cells of length ``initial.length`` uniformly in the disk
+    of radius ``initial.spread`` (µm) about ``(x0, y0)`` (one cell with the default spread 0:
+    at the centre), with orientations uniform in [0, π); positions first, then orientations,
+    from ``rng``.
+    """
     ini = scene.initial
     if ini.inoculum == "cells":
         rows = np.array(ini.cells, dtype=float).reshape(-1, 4)
         return particles.CellState.from_arrays(rows[:, 0], rows[:, 1], rows[:, 2], rows[:, 3])
     n = ini.n_cells
     Lx, Ly = scene.domain.Lx, scene.domain.Ly
+    if ini.inoculum == "point":
+        rad = ini.spread * np.sqrt(rng.random(n))  # uniform in the disk: P(ρ < s) = (s/R)²
+        phi = rng.uniform(0.0, 2.0 * np.pi, n)
+        theta = rng.uniform(0.0, np.pi, n)
+        x, y = particles.Box(Lx, Ly).wrap(ini.x0 + rad * np.cos(phi), ini.y0 + rad * np.sin(phi))
+        return particles.CellState.from_arrays(x, y, theta, np.full(n, ini.length))
     x = rng.uniform(0.0, Lx, n)
     y = ini.y0 + rng.uniform(-0.5 * ini.strip, 0.5 * ini.strip, n)
     theta = rng.uniform(0.0, np.pi, n)
@@ -304,9 +323,23 @@ class AgentModel:
         """What the writers read: the model itself (agents run in one process)."""
         return self
 
+    @property
+    def centre(self) -> tuple[float, float] | None:
+        """The inoculum centre ``(x0, y0)`` (µm) of a point inoculum, else ``None``."""
+        ini = self.scene.initial
+        return (float(ini.x0), float(ini.y0)) if ini.inoculum == "point" else None
+
+    def centred(self) -> tuple[np.ndarray, np.ndarray]:
+        """Cell centres relative to the inoculum centre, by minimum image (µm; point inoculum):
+        each in ``[-Lx/2, Lx/2] × [-Ly/2, Ly/2]``."""
+        x0, y0 = self.centre
+        st = self.cells
+        return self.box.min_image(st.x - x0, st.y - y0)
+
     def make_sampler(self) -> AgentSampler:
-        """The row sampler of ``observables.csv`` (`pdebact.models.agent_observables`)."""
-        return AgentSampler()
+        """The row sampler of ``observables.csv`` (`pdebact.models.agent_observables`): with
+        the radial columns for a point inoculum."""
+        return AgentSampler(radial=self.centre is not None)
 
     def checked_fields(self) -> tuple[tuple[str, np.ndarray], ...]:
         """The fields that must stay finite and ≥ 0 (`pdebact.models.guard.Guard`)."""
@@ -318,7 +351,8 @@ class AgentModel:
 
     def check_state(self) -> None:
         """The cells' invariants: finite coordinates and lengths, lengths in [0, l_max], unique
-        ids, and (line inoculum) no cell within ``seam_margin`` of the box's periodic seam. The
+        ids, and (line and point inocula) no cell within ``seam_margin`` of the box's periodic
+        seam (point: of the box edges half a box from the inoculum centre). The
         nutrient's own checks are the guard's (`checked_fields`)."""
         t, st = self.t, self.cells
         for name in ("x", "y", "theta", "length"):
@@ -334,7 +368,7 @@ class AgentModel:
             raise DivergenceError(f"a cell length left [0, l_max = {l_max}] at t = {t:.6g}")
         if np.unique(st.id).size != st.n:
             raise DivergenceError(f"cell ids are not unique at t = {t:.6g}")
-        Ly = self.box.Ly
+        Lx, Ly = self.box.Lx, self.box.Ly
         seam = seam_margin(l_max, self.params.d0)
         line = self.scene.initial.inoculum == "line"
         if line and st.n and (st.y.min() < seam or st.y.max() > Ly - seam):
@@ -344,6 +378,15 @@ class AgentModel:
                 "measure the box; rerun with a taller box (domain.Ly, domain.ny) or a shorter "
                 "scene.t_end"
             )
+        if self.centre is not None and st.n:
+            dx, dy = self.centred()
+            if np.abs(dx).max() > 0.5 * Lx - seam or np.abs(dy).max() > 0.5 * Ly - seam:
+                raise DivergenceError(
+                    f"the colony reached the box's periodic seam, half a box from its centre, at "
+                    f"t = {t:.6g} (a cell centre within l_max + d0 = {seam:g} µm of it): past "
+                    "this it would meet its periodic images; rerun with a larger box (domain.Lx, "
+                    "domain.Ly, domain.nx, domain.ny) or a shorter scene.t_end"
+                )
 
     def vtk_fields(self) -> dict[str, np.ndarray]:
         """The cell fields of ``fields.pvd``: c and the cells' area fraction per grid cell."""
