@@ -142,6 +142,67 @@ def test_round_colony_stays_round():
     assert max(o["branches"]) == 0
 
 
+def lie_reference(L, dr, D, dt, t_end, r0, a, every, radial=True, gamma=1.0, C0=1.0):
+    r"""The model's first-order step (`pdebact.models.continuum`, steps 2-3) for a radially
+    symmetric colony on annuli of width dr (or, ``radial=False``, a planar front on a line),
+    no-flux ends, with D = D_B = ``D``: the nutrient
+    :math:`(V/\Delta t + V\gamma\rho_B)c - \Delta(\ldots) = Vc^{old}/\Delta t`, then the bacteria
+    with the gain :math:`\gamma\rho_B^{old}c^{new}`, each a tridiagonal solve. Returns the
+    sample times and :math:`R_A = \sqrt{\int u\,dA/\pi}` (planar: :math:`\int u\,dx`)."""
+    from scipy.linalg import solve_banded
+
+    n = int(round(L / dr))
+    edges = np.arange(n + 1) * dr
+    rc = 0.5 * (edges[1:] + edges[:-1])
+    V = np.pi * np.diff(edges**2) if radial else np.full(n, dr)
+    g = D * (2 * np.pi * edges[1:-1] if radial else np.ones(n - 1)) / dr  # face conductances
+    rb = 0.5 * (1 - np.tanh(a * (rc - r0)))
+    c = C0 * (1 - rb)
+
+    def solve(f, sink):
+        ab = np.zeros((3, n))
+        ab[1] = V / dt + sink * V
+        ab[1, :-1] += g
+        ab[1, 1:] += g
+        ab[0, 1:] = ab[2, :-1] = -g
+        return solve_banded((1, 1), ab, V / dt * f)
+
+    def size(u):
+        return math.sqrt(np.dot(V, u) / math.pi) if radial else float(np.dot(V, u))
+
+    ts, sizes = [0.0], [size(rb / (rb + c))]
+    every_k = int(round(every / dt))
+    for k in range(1, int(round(t_end / dt)) + 1):
+        c_new = solve(c, gamma * rb)
+        rb = solve(rb + dt * gamma * rb * c_new, 0.0)
+        c = c_new
+        if k % every_k == 0:
+            ts.append(k * dt)
+            sizes.append(size(rb / (rb + c)))
+    return np.array(ts), np.array(sizes)
+
+
+def test_radial_front_lags_the_planar_one_by_the_curvature():
+    r"""On the 1-D references to t = 200 (λ* dr = 0.09), the radial front falls behind the planar
+    one of the same scheme by the curvature's :math:`\int D_B/R\,dt = \frac{1}{2\lambda^*}
+    \ln(t + r_0/v^*)` + const (with :math:`R \approx r_0 + v^* t`): the 2-D lag
+    :math:`\frac{2}{\lambda^*}\ln t` less Bramson's :math:`\frac{3}{2\lambda^*}\ln t`, whose
+    other terms cancel in the difference. The slope fitted over [50, 200] may differ from
+    :math:`1/(2\lambda^*)` by the relative size of the terms left out of R in :math:`D_B/R`,
+    Bramson's lag :math:`\frac{3}{2\lambda^*}\ln t_1/(v^* t_1)`, and the next order of the
+    curvature expansion, :math:`1/(\lambda^* R(t_1))`."""
+    D, dt, r0 = 0.05, 0.05, 1.0
+    lam, v = math.sqrt(1.0 / D), 2.0 * math.sqrt(D)
+    t, Rr = lie_reference(100.0, 0.02, D, dt, 200.0, r0, 5.0, 1.0)
+    _, Rp = lie_reference(100.0, 0.02, D, dt, 200.0, r0, 5.0, 1.0, radial=False)
+    m = t >= 50.0
+    X = np.column_stack([np.log(t[m] + r0 / v), np.ones(m.sum())])
+    k = np.linalg.lstsq(X, (Rp - Rr)[m], rcond=None)[0][0]
+    t1 = t[m][0]
+    tol = 1.5 / lam * math.log(t1) / (v * t1) + 1.0 / (lam * Rr[m][0])
+    assert abs(2.0 * lam * k - 1.0) <= tol
+
+
 @pytest.mark.slow
 def test_radial_front_speed_has_the_radial_lag():
     r"""The mean speed of :math:`R_A = \sqrt{A/\pi}` over [8, 12] is the scheme's planar speed
@@ -163,6 +224,11 @@ def test_radial_front_speed_has_the_radial_lag():
         t2 - t1
     )  # fmt: skip
     assert abs(V - (v0 - lag)) <= evs + abs(vh - v0)
+    # the disk follows the 1-D radial reference of the same step (annuli of h/10): apart from how
+    # the initial profile falls on the mesh, by at most a lattice's speed error over the run
+    tr, Rr = lie_reference(6.0, 0.01, D_B, dt, 12.0, 1.0, 5.0, 1.0)
+    R = np.asarray(o["radius_area"])
+    assert np.all(np.abs(R - Rr) <= abs(R[0] - Rr[0]) + abs(vh - v0) * tr)
 
 
 def test_checkpoint_restore_continues_bit_for_bit():
