@@ -191,8 +191,10 @@ def _gmsh_command() -> None:
             # the wheel's gmsh script starts "#!/usr/bin/env python": this folder's python first
             os.environ["PATH"] = folder + os.pathsep + os.environ.get("PATH", "")
             return
-    raise RuntimeError(
-        'domain.shape = "disk" needs Gmsh: pip install "pdebact[dish]" (the gmsh wheel)'
+    from ..errors import SceneError
+
+    raise SceneError(
+        "domain.shape", '"disk" needs Gmsh: pip install "pdebact[dish]" (the gmsh wheel)'
     )
 
 
