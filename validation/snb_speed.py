@@ -335,18 +335,23 @@ def plot_roughness(rows: list[dict], data: Path, path: Path) -> None:
 
     speed = {(r["series"], r["C0"]): r["V"] for r in rows}
     fig, (a, b, c) = plt.subplots(1, 3, figsize=(15, 4.2))
+    colours: dict[float, str] = {}  # one colour per C0 in (a), (b): L_x = 5 solid, 10 dashed
     for (series, C0), ms in sorted(ensembles(data).items()):
-        if series not in ("snb", "snbnl"):
+        if series not in ("snb", "snbnl", "snb10"):
             continue
         t = ms[0]["t"][1:]
         s = np.sqrt(np.mean([m["roughness"][1:] ** 2 for m in ms], axis=0))
-        tau = t * speed[(series, C0)] / LX
-        label = f"C0 = {C0:g} ({len(ms)})"
-        if series == "snb":
-            a.loglog(tau, s, lw=0.9, label=label)
-            b.loglog(tau, s * C0 ** (1 / 3), lw=0.9, label=label)
-        else:
-            c.loglog(tau, s, lw=0.9, label=label)
+        tau = t * speed[(series, C0)] / SERIES[series].Lx
+        if series == "snbnl":
+            c.loglog(tau, s, lw=0.9, label=f"C0 = {C0:g} ({len(ms)})")
+            continue
+        wide = series == "snb10"
+        label = f"C0 = {C0:g} ({len(ms)}){', L_x = 10' if wide else ''}"
+        kw = {"color": colours[C0]} if C0 in colours else {}
+        (line,) = a.loglog(tau, s, lw=0.9, ls="--" if wide else "-", label=label, **kw)
+        colours.setdefault(C0, line.get_color())
+        b.loglog(tau, s * C0 ** (1 / 3), lw=0.9, ls="--" if wide else "-", label=label,
+                 color=colours[C0])  # fmt: skip
     for ax, k, what in ((a, 1 / 3, "t^{1/3}"), (b, 1 / 3, "t^{1/3}"), (c, 1.0, "t")):
         x0, x1 = ax.get_xlim()
         y0 = ax.get_ylim()[0]
