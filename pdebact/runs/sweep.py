@@ -11,7 +11,7 @@ that reads a run also read a member. The sweep folder holds::
       p000_e00/ ...    one run folder per member: point p, ensemble index e
       summary.csv      per point and output time: mean and standard error of each observable
       asymptotic.csv   per point: mean and standard error of the asymptotic speed and final
-                       roughness
+                       roughness (of the area radius and σ_r for a radial colony)
       sweep.png        the plot of a run's observables.png, mean ± SE against t, one curve
                        per point, with the theory's reference lines
 
@@ -724,6 +724,14 @@ def sweep(
 # --------------------------------------------------------------------------- aggregation
 
 
+#: the columns ``asymptotic.csv`` is measured from: a planar front's position and roughness, or
+#: a radial colony's area radius and boundary roughness (`pdebact.models.radial`)
+FRONT_COLUMNS = {
+    "planar": ("front_position", "roughness"),
+    "radial": ("radius_area", "radial_roughness"),
+}
+
+
 def asymptotic_speed(t: np.ndarray, front: np.ndarray) -> float:
     """Slope of a least-squares line through ``front`` over the second half of the run.
 
@@ -778,8 +786,9 @@ def _aggregate(
                 raise SceneError(
                     str(m.path / "observables.csv"), f"cannot be read: {exc}"
                 ) from None
-            m.asymptotic_speed = asymptotic_speed(d["t"], d["front_position"])
-            m.final_roughness = float(d["roughness"][-1])
+            front, rough = FRONT_COLUMNS["radial" if "radius_area" in d else "planar"]
+            m.asymptotic_speed = asymptotic_speed(d["t"], d[front])
+            m.final_roughness = float(d[rough][-1])
             data.append((m, d))
         n = len(data)
         speeds = np.array([m.asymptotic_speed for m, _ in data], dtype=float)

@@ -274,3 +274,13 @@ def test_open_run_and_render_of_a_disk(tmp_path):
     np.testing.assert_allclose(run.frames[-1].fields["rho_B"], r.model.rho_b)
     pngs = render(out, out=tmp_path / "frames")
     assert pngs and all(p.stat().st_size > 0 for p in pngs)
+
+
+def test_sweep_of_a_disk_measures_the_radial_columns(tmp_path):
+    """`pdebact.sweep` over a disk scene: its asymptotic speed is that of ``radius_area``."""
+    scene = disk_scene(t_end=1.0, dt=0.1)
+    res = pdebact.sweep(scene, vary={"initial.C0": [0.5, 1.0]}, out=tmp_path / "sw",
+                        workers=1, progress=False)  # fmt: skip
+    assert res.ok
+    speeds = [m.asymptotic_speed for m in res.members]
+    assert all(np.isfinite(speeds)) and speeds[1] > speeds[0] > 0
