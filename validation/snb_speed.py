@@ -352,6 +352,8 @@ def plot_roughness(rows: list[dict], data: Path, path: Path) -> None:
         colours.setdefault(C0, line.get_color())
         b.loglog(tau, s * C0 ** (1 / 3), lw=0.9, ls="--" if wide else "-", label=label,
                  color=colours[C0])  # fmt: skip
+    for ax in (a, b):  # below a hundredth of a cell (dx = 0.01) the front is flat: not drawn
+        ax.set_ylim(bottom=1e-4)
     for ax, k, what in ((a, 1 / 3, "t^{1/3}"), (b, 1 / 3, "t^{1/3}"), (c, 1.0, "t")):
         x0, x1 = ax.get_xlim()
         y0 = ax.get_ylim()[0]
@@ -372,6 +374,8 @@ SNAPSHOT_ROWS = {
     "a": [(f"db{d:g}", 1.0) for d in DB_ROW[:3]] + [("snb", 1.0), (f"db{DB_ROW[3]:g}", 1.0)],
     "b": [("snb", C0) for C0 in sorted(C0S)],
     "c": [("snbnl", C0) for C0 in sorted(NL_C0S)],
+    # row (b) again on the paper's L = 10 (member 0 of the snb10 series)
+    "b, L_x = 10": [("snb10", C0) for C0 in sorted(SERIES["snb10"].C0s)],
 }
 
 
@@ -421,7 +425,8 @@ def snapshots(runs: Path, data: Path = DATA, pixel: float = 0.02) -> int:
 
 def plot_snapshots(data: Path, path: Path) -> None:
     """The paper's Fig. snapshot from ``snapshots.npz``: (a) sNB at C0 = 1 for several D_B,
-    (b) sNB at several C0, (c) sNBNL at several C0, each at the end of its run."""
+    (b) sNB at several C0, (c) sNBNL at several C0, each at the end of its run, and (b) again on
+    the paper's L = 10."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -432,7 +437,8 @@ def plot_snapshots(data: Path, path: Path) -> None:
         return
     z = np.load(src)
     ncol = max(len(p) for p in SNAPSHOT_ROWS.values())
-    fig, axes = plt.subplots(3, ncol, figsize=(2.6 * ncol, 9.5), squeeze=False)
+    nrow = len(SNAPSHOT_ROWS)
+    fig, axes = plt.subplots(nrow, ncol, figsize=(2.6 * ncol, 3.2 * nrow), squeeze=False)
     for i, (row, panels) in enumerate(SNAPSHOT_ROWS.items()):
         for j in range(ncol):
             ax = axes[i, j]
@@ -451,7 +457,8 @@ def plot_snapshots(data: Path, path: Path) -> None:
             ax.set_title(f"({row}) {what}, t = {t:.0f}", fontsize=9)
             ax.set_axis_on()
             ax.tick_params(labelsize=7)
-    fig.suptitle("final ρ_B/ρ: (a) sNB, C0 = 1; (b) sNB; (c) sNBNL (window crops, L_x = 5)")
+    fig.suptitle("final ρ_B/ρ: (a) sNB, C0 = 1; (b) sNB; (c) sNBNL (window crops, L_x = 5; "
+                 "the last row L_x = 10)")  # fmt: skip
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
