@@ -101,6 +101,8 @@ SERIES = {
     "snb32": Series(True, PAPER["D"], False, (4.0,), 1, Lx=32.0, grow=False),
     # Fig. stats (a) on the paper's L = 10 (N = 1000 at dx = 0.01): σ_h(t) with four seeds
     "snb10": Series(True, PAPER["D"], False, (16.0, 4.0, 1.0), 4, Lx=10.0, grow=False),
+    # Fig. snapshot row (c) on the paper's L = 10 (one member per C0)
+    "snbnl10": Series(True, PAPER["D"], True, NL_C0S, 1, dx=NL_DX, Lx=10.0, grow=False),
     # the other noise convention: σ per unit area, ∝ 1/√(cell area) per cell
     "snbc": Series(True, PAPER["D"], False, (4.0, 1.0), 2, scaling="continuum", grow=False),
 }
@@ -240,7 +242,8 @@ def write_table(rows: list[dict], path: Path) -> None:
 MARKS = {"snb": ("s", "sNB, D = 0.1", "C0"), "nb": ("o", "NB (no noise), D = 0.1", "C1"),
          "ddb": ("^", "sNB, D = D_B", "C2"), "snbnl": ("D", "sNBNL, D = 0.1", "C3"),
          "snb32": ("x", "sNB, L_x = 32", "C4"), "snb10": ("P", "sNB, L_x = 10", "C6"),
-         "snbc": ("v", "sNB, continuum noise", "C5")}  # fmt: skip
+         "snbc": ("v", "sNB, continuum noise", "C5"),
+         "snbnl10": ("d", "sNBNL, L_x = 10", "C7")}  # fmt: skip
 
 
 def ensembles(data: Path = DATA) -> dict[tuple[str, float], list[dict[str, np.ndarray]]]:
@@ -374,8 +377,9 @@ SNAPSHOT_ROWS = {
     "a": [(f"db{d:g}", 1.0) for d in DB_ROW[:3]] + [("snb", 1.0), (f"db{DB_ROW[3]:g}", 1.0)],
     "b": [("snb", C0) for C0 in sorted(C0S)],
     "c": [("snbnl", C0) for C0 in sorted(NL_C0S)],
-    # row (b) again on the paper's L = 10 (member 0 of the snb10 series)
+    # rows (b) and (c) again on the paper's L = 10 (member 0 of the snb10, snbnl10 series)
     "b, L_x = 10": [("snb10", C0) for C0 in sorted(SERIES["snb10"].C0s)],
+    "c, L_x = 10": [("snbnl10", C0) for C0 in sorted(SERIES["snbnl10"].C0s)],
 }
 
 
