@@ -462,7 +462,7 @@ def plot_snapshots(data: Path, path: Path) -> None:
             ax.set_axis_on()
             ax.tick_params(labelsize=7)
     fig.suptitle("final ρ_B/ρ: (a) sNB, C0 = 1; (b) sNB; (c) sNBNL (window crops, L_x = 5; "
-                 "the last row L_x = 10)")  # fmt: skip
+                 "the rows marked L_x = 10 on the paper's L = 10)")  # fmt: skip
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
