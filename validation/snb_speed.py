@@ -110,6 +110,9 @@ SERIES = {
 DB_ROW = (4e-3, 2e-3, 1e-3, 2.5e-4)
 SERIES.update({f"db{d:g}": Series(True, PAPER["D"], False, (1.0,), 1, grow=False, D_B=d)
                for d in DB_ROW})  # fmt: skip
+#: the same row on the paper's L = 10 (its D_B = 5e-4 panel is the snb10 series' member 0)
+SERIES.update({f"db10_{d:g}": Series(True, PAPER["D"], False, (1.0,), 1, grow=False, D_B=d,
+                                      Lx=10.0) for d in DB_ROW})  # fmt: skip
 
 
 def v_star(C0: float, nonlinear: bool = False, D_B: float = PAPER["D_B"]) -> float:
@@ -380,6 +383,8 @@ SNAPSHOT_ROWS = {
     # rows (b) and (c) again on the paper's L = 10 (member 0 of the snb10, snbnl10 series)
     "b, L_x = 10": [("snb10", C0) for C0 in sorted(SERIES["snb10"].C0s)],
     "c, L_x = 10": [("snbnl10", C0) for C0 in sorted(SERIES["snbnl10"].C0s)],
+    "a, L_x = 10": [(f"db10_{d:g}", 1.0) for d in DB_ROW[:3]]
+    + [("snb10", 1.0), (f"db10_{DB_ROW[3]:g}", 1.0)],
 }
 
 
@@ -457,7 +462,7 @@ def plot_snapshots(data: Path, path: Path) -> None:
             ax.imshow(z[key] / 255.0, origin="lower", extent=(x0, x1, y0, y1), cmap="inferno",
                       vmin=0, vmax=1, interpolation="nearest")  # fmt: skip
             sr = SERIES[series]
-            what = f"D_B = {sr.D_B:g}" if row == "a" else f"C0 = {C0:g}"
+            what = f"D_B = {sr.D_B:g}" if row.startswith("a") else f"C0 = {C0:g}"
             ax.set_title(f"({row}) {what}, t = {t:.0f}", fontsize=9)
             ax.set_axis_on()
             ax.tick_params(labelsize=7)
