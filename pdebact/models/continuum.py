@@ -212,15 +212,16 @@ class MeshCells(WholeGrid):
     def total(self, f: np.ndarray) -> float:
         return float(np.dot(self.volumes, f))
 
-    def _weights(self, w: np.ndarray, wscale: float) -> np.ndarray:
-        return self.volumes if not w.size else self.volumes * (1.0 + wscale * w)
+    def weighted_total(self, f: np.ndarray, w: np.ndarray, wscale: float) -> float:
+        """Σ V f (1 + wscale w), without a temporary array per call."""
+        total = float(np.dot(self.volumes, f))
+        if w.size:
+            total += wscale * float(np.einsum("i,i,i->", self.volumes, w, f))
+        return total
 
     def clip_sum(self, f: np.ndarray, w: np.ndarray, wscale: float) -> float:
         np.maximum(f, 0.0, out=f)
-        return float(np.dot(self._weights(w, wscale), f))
-
-    def weighted_total(self, f: np.ndarray, w: np.ndarray, wscale: float) -> float:
-        return float(np.dot(self._weights(w, wscale), f))
+        return self.weighted_total(f, w, wscale)
 
     def raw_and_clip_sum(self, f: np.ndarray) -> tuple[float, float]:
         raw = float(np.dot(self.volumes, f))
