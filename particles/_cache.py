@@ -2,11 +2,12 @@
 
 numba's ``cache=True`` keys a cached function on its own file only: a kernel that calls a
 function of another module (``_pairs``, ``_pair_forces`` and ``_relax_kernel`` use
-``geometry.closest_offset``; ``pdebact.keyed_noise`` uses ``pdebact.kernels.put_minority``)
-would keep running the callee's old code after that module is edited. `key_caches_by_sources`
-makes every cached function of a package folder key its cache index on the sources of *all*
-the folder's kernel modules (the ``.py`` files that mention numba) as well as its own: an edit
-to any of them makes every index of the folder stale, and numba then recompiles and rewrites it.
+``geometry.closest_offset``, ``_pair_forces`` also ``geometry.line_contact_point``;
+``pdebact.keyed_noise`` uses ``pdebact.kernels.put_minority``) would keep running the
+callee's old code after that module is edited. `key_caches_by_sources` makes every cached
+function of a package folder key its cache index on the sources of *all* the folder's kernel
+modules (the ``.py`` files that mention numba) as well as its own: an edit to any of them makes
+every index of the folder stale, and numba then recompiles and rewrites it.
 
 Nothing is deleted, so several processes importing at once (Dask workers, MPI ranks) cannot
 race: numba writes each index and data file to a temporary name and renames it into place

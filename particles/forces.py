@@ -12,6 +12,14 @@ s (u_i × F_i)`` and ``τ_j = t (u_j × F_j)``. Newton's third law holds pair by
 total angular momentum balance ``τ_i + τ_j + r_i × F_i + r_j × F_j = (p_i - p_j) × F n = 0``
 holds because the force is central between the contact points.
 
+With a line-contact width ``W > 0`` (``CellParams.line_contact``) the force keeps its magnitude
+``F(h)`` of the closest points but acts at the points ``p_i = r_i + s* u_i``, ``p_j = r_j + t* u_j``
+of :func:`particles.geometry.line_contact_point` (the load centroid of the line contact of
+nearly parallel rods), along ``n = (p_i - p_j)/|p_i - p_j|``: the torque no longer jumps where
+the closest points switch ends, the force stays central (angular momentum balance as above) and
+from ``|sin Δθ| >= W`` on it is the closest-point law. The dynamics is then not an exact gradient
+flow in the rotations (the lever arm is not the closest point's).
+
 Crossing or coincident axes (``r < 1e-9 d0``) have no separation direction (it would be
 round-off); we then push along the centre-to-centre direction (minimum image), and if the centres
 coincide too along the normal of rod i, ``n = (-sin θ_i, cos θ_i)``. The first rule is symmetric
@@ -21,6 +29,10 @@ The same loop also accumulates, per cell, the stiffness bound used by the adapti
 (:mod:`particles.motion`): with ``k = dF/dh = (3/2) E d0^{1/2} h^{1/2}`` and the normal mobility of
 the contact point of i, ``μ_i = (1 + 12 (s (u_i × n))² / l_i²) / (ζ l_i)`` (translation plus
 rotation, ``l`` the guarded length ``max(l, d0)``), ``Λ_i = Σ_contacts k (μ_i + μ_j)``.
+A line contact of weight ``w`` adds ``w (8/3) l_m² (1/l_i³ + 1/l_j³)/ζ`` to ``μ_i + μ_j``
+(``l_m = min(l_i, l_j)``): its lever arm moves with the angle by at most ``L²/(3 h)`` per unit
+``sin Δθ`` (``L <= l_m`` the length of the line contact), a torque stiffness of at most
+``(2/9) k L²``.
 """
 
 from __future__ import annotations
@@ -28,7 +40,13 @@ from __future__ import annotations
 import numba
 import numpy as np
 
-from .geometry import closest_offset, min_image_wrapped, segment_closest_reference
+from .geometry import (
+    closest_offset,
+    line_contact_point,
+    line_contact_point_reference,
+    min_image_wrapped,
+    segment_closest_reference,
+)
 from .neighbours import cell_list_pairs
 from .params import CellParams
 from .state import Box, CellState
@@ -50,11 +68,13 @@ coordinates); above 1e-9 d0 its direction is good to ~1e-6."""
 
 @numba.njit(cache=True)
 def _pair_forces(
-    x, y, ux, uy, half, ileff, pi, pj, npairs, Lx, Ly, d0, E, zeta, fx, fy, tau, lam, want_lam
-):
+    x, y, ux, uy, half, ileff, pi, pj, npairs, Lx, Ly, d0, E, line, zeta, fx, fy, tau, lam,
+    want_lam,
+):  # fmt: skip
     """Accumulate Hertz forces/torques (and the stiffness bound) of pairs ``0..npairs-1``.
 
-    Positions must lie in ``[0, L)`` (single-fold minimum image); ``ileff = 1/max(l, d0)``.
+    Positions must lie in ``[0, L)`` (single-fold minimum image); ``ileff = 1/max(l, d0)``;
+    ``line`` the line-contact width W (0: closest points).
     ``fx, fy, tau`` (and ``lam`` if ``want_lam``) must be zeroed by the caller. Returns the
     largest overlap h (0 if no contact) and the number of contacts.
     """
@@ -86,6 +106,15 @@ def _pair_forces(
             hmax = h
         sh = np.sqrt(h)
         F = Es * h * sh
+        w = 0.0
+        if line > 0.0:
+            s, t, w = line_contact_point(
+                dx0, dy0, uxi, uyi, half[i], uxj, uyj, half[j], s, t, h, d0, line
+            )
+            if w > 0.0:
+                dx = dx0 + s * uxi - t * uxj
+                dy = dy0 + s * uyi - t * uyj
+                r = np.sqrt(dx * dx + dy * dy)
         if r > tiny:
             inv = 1.0 / r
             nx = dx * inv
@@ -114,6 +143,9 @@ def _pair_forces(
             ai = s * ci * ili
             aj = t * cj * ilj
             mu = (1.0 + 12.0 * ai * ai) * ili + (1.0 + 12.0 * aj * aj) * ilj
+            if w > 0.0:  # the lever arm of a line contact moves with the angle (docstring)
+                lm = 2.0 * min(half[i], half[j])
+                mu += w * (8.0 / 3.0) * lm * lm * (ili * ili * ili + ilj * ilj * ilj)
             kk = k_scale * sh * mu
             lam[i] += kk
             lam[j] += kk
@@ -129,7 +161,7 @@ def _as_pairs(i, j):
 
 
 def contact_forces(
-    x, y, theta, length, i, j, box: Box, d0: float, E: float
+    x, y, theta, length, i, j, box: Box, d0: float, E: float, line_contact: float = 0.0
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Per-cell Hertz force and torque from a list of candidate pairs (numba kernel).
 
@@ -145,6 +177,8 @@ def contact_forces(
         Diameter (µm).
     E : float
         Hertz modulus (Pa).
+    line_contact : float, optional
+        Line-contact width W in |sin Δθ| (module docstring); 0 (default): closest points.
 
     Returns
     -------
@@ -173,6 +207,7 @@ def contact_forces(
         box.Ly,
         float(d0),
         float(E),
+        float(line_contact),
         1.0,
         fx,
         fy,
@@ -196,8 +231,25 @@ def _directions(x, y, theta, i, j, dx, dy, r, box, d0):
     return nx, ny
 
 
+def _line_points_ref(x, y, theta, length, i, j, s, t, dx, dy, r, h, box, d0, line_contact):
+    """Points of application of the contacts (numpy), as the kernel: the closest points, or
+    with ``line_contact > 0`` those of :func:`particles.geometry.line_contact_point_reference`."""
+    if not line_contact > 0:
+        return s, t, dx, dy, r, np.zeros_like(s)
+    cx, cy = box.min_image(x[i] - x[j], y[i] - y[j])
+    ux, uy, vx, vy = np.cos(theta[i]), np.sin(theta[i]), np.cos(theta[j]), np.sin(theta[j])
+    s2, t2, w = line_contact_point_reference(
+        cx, cy, ux, uy, 0.5 * length[i], vx, vy, 0.5 * length[j], s, t, h, d0, line_contact
+    )
+    dx2 = cx + s2 * ux - t2 * vx
+    dy2 = cy + s2 * uy - t2 * vy
+    m = w > 0
+    return (np.where(m, s2, s), np.where(m, t2, t), np.where(m, dx2, dx), np.where(m, dy2, dy),
+            np.where(m, np.hypot(dx2, dy2), r), w)  # fmt: skip
+
+
 def contact_forces_reference(
-    x, y, theta, length, i, j, box: Box, d0: float, E: float
+    x, y, theta, length, i, j, box: Box, d0: float, E: float, line_contact: float = 0.0
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Plain numpy reference of :func:`contact_forces` (vectorised over pairs, ``np.add.at``)."""
     x = np.asarray(x, np.float64)
@@ -212,6 +264,8 @@ def contact_forces_reference(
     h = d0 - r
     on = h > 0
     i, j, s, t, dx, dy, r, h = (a[on] for a in (i, j, s, t, dx, dy, r, h))
+    s, t, dx, dy, r, w = _line_points_ref(x, y, theta, length, i, j, s, t, dx, dy, r, h, box, d0,
+                                          line_contact)  # fmt: skip
     F = E * np.sqrt(d0) * h**1.5
     nx, ny = _directions(x, y, theta, i, j, dx, dy, r, box, d0)
     Fx, Fy = F * nx, F * ny
@@ -228,8 +282,9 @@ def contact_forces_reference(
 
 
 def contact_stiffness(
-    x, y, theta, length, i, j, box: Box, d0: float, E: float, zeta: float
-) -> np.ndarray:
+    x, y, theta, length, i, j, box: Box, d0: float, E: float, zeta: float,
+    line_contact: float = 0.0,
+) -> np.ndarray:  # fmt: skip
     """Per-cell stiffness bound ``Λ_i = Σ_contacts k (μ_i + μ_j)`` (1/h) (numba kernel).
 
     ``k = (3/2) E d0^{1/2} h^{1/2}`` and ``μ = (1 + 12 (s (u × n))²/l²)/(ζ l)`` with the guarded
@@ -256,6 +311,7 @@ def contact_stiffness(
         box.Ly,
         float(d0),
         float(E),
+        float(line_contact),
         float(zeta),
         fx,
         fy,
@@ -267,8 +323,9 @@ def contact_stiffness(
 
 
 def contact_stiffness_reference(
-    x, y, theta, length, i, j, box: Box, d0: float, E: float, zeta: float
-) -> np.ndarray:
+    x, y, theta, length, i, j, box: Box, d0: float, E: float, zeta: float,
+    line_contact: float = 0.0,
+) -> np.ndarray:  # fmt: skip
     """Plain numpy reference of :func:`contact_stiffness`."""
     x = np.asarray(x, np.float64)
     y = np.asarray(y, np.float64)
@@ -281,6 +338,8 @@ def contact_stiffness_reference(
     h = d0 - r
     on = h > 0
     i, j, s, t, dx, dy, r, h = (a[on] for a in (i, j, s, t, dx, dy, r, h))
+    s, t, dx, dy, r, w = _line_points_ref(x, y, theta, length, i, j, s, t, dx, dy, r, h, box, d0,
+                                          line_contact)  # fmt: skip
     nx, ny = _directions(x, y, theta, i, j, dx, dy, r, box, d0)
     ci = np.cos(theta[i]) * ny - np.sin(theta[i]) * nx
     cj = np.cos(theta[j]) * ny - np.sin(theta[j]) * nx
@@ -288,6 +347,8 @@ def contact_stiffness_reference(
     li, lj = le[i], le[j]
     k = 1.5 * E * np.sqrt(d0) * np.sqrt(h)
     mu = (1 + 12 * (s * ci / li) ** 2) / (zeta * li) + (1 + 12 * (t * cj / lj) ** 2) / (zeta * lj)
+    lm = np.minimum(length[i], length[j])
+    mu = mu + w * (8 / 3) * lm**2 * (1 / li**3 + 1 / lj**3) / zeta
     lam = np.zeros(x.size)
     np.add.at(lam, i, k * mu)
     np.add.at(lam, j, k * mu)
@@ -306,5 +367,6 @@ def forces(
     cutoff = float(state.length.max()) + params.d0
     i, j = cell_list_pairs(state.x, state.y, box, cutoff)
     return contact_forces(
-        state.x, state.y, state.theta, state.length, i, j, box, params.d0, params.E
-    )
+        state.x, state.y, state.theta, state.length, i, j, box, params.d0, params.E,
+        params.line_contact,
+    )  # fmt: skip

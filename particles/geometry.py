@@ -22,6 +22,27 @@ direction).
 
 All routines return ``(s, t, dx, dy, r)``: the parameters along each axis (µm, in ``[-l/2, l/2]``),
 the separation vector ``(dx, dy) = P(s) - Q(t)`` pointing from j to i (µm) and its length r.
+
+Line contact of nearly parallel rods
+------------------------------------
+For two nearly parallel rods side by side the closest points sit at one end of the overlap of
+their projections and jump to the other end when the angle between them changes sign: the
+torque of a contact placed there is discontinuous, and in a grown colony most cells sit on such a
+switch (``particles.motion``). :func:`line_contact_point` moves the points of application to the
+*load centroid of the line contact*: on the interval ``[lo, hi]`` of i's axis whose feet on j's
+axis lie inside j, the signed distance from j's line is linear, ``g(s) = g0 + s σ`` with ``σ =
+u_i × u_j = sin Δθ``, and the overlap along it is ``d0 - |g(s)|``; the centroid ``s_c`` of its
+positive part (a trapezoid, or a triangle) is continuous in Δθ through 0, where it is the
+midpoint of the overlap. The same on j's axis gives ``t_c``. The points returned are
+
+    s* = s + w (s_c - s),   t* = t + w (t_c - t),
+    w = min(1, h_line / h) · S((|σ| - W/3) / (2W/3)),
+
+with ``h`` the closest-point overlap, ``h_line = min`` over the two sides of the deepest line
+overlap (``w = 1`` when the closest points lie on the line contact, falling continuously to 0
+when they leave it, e.g. at an end cap), ``W`` the width (``line_contact``, in |sin Δθ|) and
+``S`` the smooth step from 1 (``|σ| <= W/3``) to 0 (``|σ| >= W``). Axes that cross inside the
+interval (``h = d0``) keep the closest points. At ``W = 0`` the closest points are returned.
 """
 
 from __future__ import annotations
@@ -31,6 +52,8 @@ import numpy as np
 
 __all__ = [
     "PARALLEL_EPS",
+    "line_contact_point",
+    "line_contact_point_reference",
     "segment_closest",
     "segment_closest_many",
     "segment_closest_reference",
@@ -216,3 +239,121 @@ def segment_closest_reference(
     dy = dy0 + s * uy - t * vy
     r = np.sqrt(dx * dx + dy * dy)
     return tuple(o.reshape(shape) for o in (s, t, dx, dy, r))
+
+
+@numba.njit(cache=True, inline="always")
+def _side_centroid(dx0, dy0, uxi, uyi, ai, uxj, uyj, bj, d0):
+    """Load centroid ``s_c`` on rod i's axis of its line contact with rod j, and ``h_line``, the
+    deepest overlap ``d0 - |g|`` on the interval (``-1``: no interval, or the axes cross in it).
+    ``(dx0, dy0) = r_i - r_j`` (minimum image)."""
+    c = uxi * uxj + uyi * uyj
+    sg = uxi * uyj - uyi * uxj
+    q = uxj * dx0 + uyj * dy0
+    if abs(c) > PARALLEL_EPS:
+        e1 = (-bj - q) / c
+        e2 = (bj - q) / c
+        lo = max(-ai, min(e1, e2))
+        hi = min(ai, max(e1, e2))
+    elif abs(q) <= bj:
+        lo = -ai
+        hi = ai
+    else:
+        return 0.0, -1.0
+    if lo > hi:
+        return 0.0, -1.0
+    g0 = dx0 * uyj - dy0 * uxj
+    glo = g0 + lo * sg
+    ghi = g0 + hi * sg
+    if glo * ghi < 0.0 or (glo == 0.0 and ghi == 0.0):
+        return 0.0, -1.0
+    hlo = d0 - abs(glo)
+    hhi = d0 - abs(ghi)
+    ln = hi - lo
+    if hlo > 0.0 and hhi > 0.0:
+        sc = lo + ln * (hlo + 2.0 * hhi) / (3.0 * (hlo + hhi))
+    elif hlo > 0.0:
+        sc = lo + ln * hlo / (3.0 * (hlo - hhi))
+    elif hhi > 0.0:
+        sc = hi - ln * hhi / (3.0 * (hhi - hlo))
+    else:
+        return 0.0, -1.0
+    return sc, max(hlo, hhi)
+
+
+@numba.njit(cache=True)
+def line_contact_point(dx0, dy0, uxi, uyi, ai, uxj, uyj, bj, s, t, h, d0, width):
+    """Points of application of a contact (module docstring, *Line contact*) (numba, scalar).
+
+    Parameters
+    ----------
+    dx0, dy0 : float
+        ``r_i - r_j`` (minimum image, µm).
+    uxi, uyi, ai, uxj, uyj, bj : float
+        Unit axes and half cylinder lengths (µm) of rods i and j.
+    s, t : float
+        Closest points (µm along each axis), of overlap ``h = d0 - r > 0`` (µm).
+    d0 : float
+        Diameter (µm).
+    width : float
+        ``W`` (|sin Δθ|): closest points from ``|sin Δθ| >= W`` on; ``0`` for closest points
+        always.
+
+    Returns
+    -------
+    s, t : float
+        The points of application along each axis (µm).
+    w : float
+        The weight of the line-contact centroid, in ``[0, 1]``.
+    """
+    sg = abs(uxi * uyj - uyi * uxj)
+    if sg >= width:
+        return s, t, 0.0
+    sc, hli = _side_centroid(dx0, dy0, uxi, uyi, ai, uxj, uyj, bj, d0)
+    tc, hlj = _side_centroid(-dx0, -dy0, uxj, uyj, bj, uxi, uyi, ai, d0)
+    w = min(hli, hlj) / h
+    if not w > 0.0:
+        return s, t, 0.0
+    w = min(w, 1.0)
+    lo = width / 3.0
+    if sg > lo:
+        z = (width - sg) / (width - lo)
+        w *= z * z * (3.0 - 2.0 * z)
+    return s + w * (sc - s), t + w * (tc - t), w
+
+
+def _side_centroid_reference(dx0, dy0, ux, uy, a, vx, vy, b, d0):
+    c = ux * vx + uy * vy
+    sg = ux * vy - uy * vx
+    q = vx * dx0 + vy * dy0
+    gen = np.abs(c) > PARALLEL_EPS
+    with np.errstate(divide="ignore", invalid="ignore"):
+        e1 = np.where(gen, (-b - q) / np.where(gen, c, 1.0), -np.inf)
+        e2 = np.where(gen, (b - q) / np.where(gen, c, 1.0), np.inf)
+    lo = np.maximum(-a, np.minimum(e1, e2))
+    hi = np.minimum(a, np.maximum(e1, e2))
+    ok = np.where(gen, lo <= hi, np.abs(q) <= b)
+    g0 = dx0 * vy - dy0 * vx
+    glo, ghi = g0 + lo * sg, g0 + hi * sg
+    ok &= ~((glo * ghi < 0) | ((glo == 0) & (ghi == 0)))
+    hlo, hhi = d0 - np.abs(glo), d0 - np.abs(ghi)
+    ln = hi - lo
+    with np.errstate(divide="ignore", invalid="ignore"):
+        trap = lo + ln * (hlo + 2 * hhi) / (3 * (hlo + hhi))
+        tri_lo = lo + ln * hlo / (3 * (hlo - hhi))
+        tri_hi = hi - ln * hhi / (3 * (hhi - hlo))
+    sc = np.where((hlo > 0) & (hhi > 0), trap, np.where(hlo > 0, tri_lo, tri_hi))
+    ok &= (hlo > 0) | (hhi > 0)
+    return np.where(ok, sc, 0.0), np.where(ok, np.maximum(hlo, hhi), -1.0)
+
+
+def line_contact_point_reference(dx0, dy0, ux, uy, a, vx, vy, b, s, t, h, d0, width):
+    """Plain numpy reference of :func:`line_contact_point` (vectorised over pairs)."""
+    sg = np.abs(ux * vy - uy * vx)
+    sc, hli = _side_centroid_reference(dx0, dy0, ux, uy, a, vx, vy, b, d0)
+    tc, hlj = _side_centroid_reference(-dx0, -dy0, vx, vy, b, ux, uy, a, d0)
+    w = np.clip(np.minimum(hli, hlj) / h, 0.0, 1.0)
+    lo = width / 3.0
+    with np.errstate(divide="ignore", invalid="ignore"):
+        z = np.clip((width - sg) / (width - lo), 0.0, 1.0)
+    w = np.where(sg >= width, 0.0, np.where(sg > lo, w * z * z * (3 - 2 * z), w))
+    return s + w * (sc - s), t + w * (tc - t), w

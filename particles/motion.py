@@ -84,6 +84,20 @@ evaluations of a grown colony, but a carried cap limits a cell's motion without 
 error estimate, so the error no longer falls with ``tolerance`` in a transient (measured on an
 inoculum: README, Performance); the agent model therefore starts every call uncapped.
 
+Line contact (``CellParams.line_contact``)
+-----------------------------------------
+The caps make the switches tractable but do not remove them: in a grown colony the median cell
+sits on one (its instantaneous tip speed by rotation is ~150 µm/h while it does not turn), and
+a step without caps has a first-order rotation error on every such cell. With a line-contact
+width ``W > 0`` the contacts of nearly parallel rods act at the load centroid of their line
+contact instead of the closest points (:mod:`particles.geometry`): the torque is continuous
+through the parallel orientation, the median cell's error per step falls by orders of
+magnitude, and the steps are set by the few short daughters wedged between neighbours at large
+angles. It changes the model (the lever arm of a side-by-side contact is no longer the closest
+point's, README, Performance, says what it changes in a colony), so it is off by default. The
+stiffness bound ``Λ`` includes the torque stiffness of the moving lever arm
+(:mod:`particles.forces`).
+
 Neighbour list
 --------------
 Inside :func:`relax` a Verlet list of pairs whose axis distance is below ``d0 + skin`` is built
@@ -343,8 +357,8 @@ def _rebuild(S, perm, tmp, itmp, Lx, Ly, cutoff, d0, skin, pi, pj):
 
 @numba.njit(cache=True, parallel=True)
 def _pair_forces_chunked(
-    x, y, ux, uy, half, ileff, pi, pj, npairs, Lx, Ly, d0, E, zeta, fx, fy, tau, lam, want_lam,
-    buf,
+    x, y, ux, uy, half, ileff, pi, pj, npairs, Lx, Ly, d0, E, line, zeta, fx, fy, tau, lam,
+    want_lam, buf,
 ):  # fmt: skip
     """:func:`particles.forces._pair_forces` with the pairs cut into ``buf.shape[0]`` contiguous
     chunks, each accumulated into its own buffer by one thread (``prange``), then summed per cell
@@ -360,8 +374,8 @@ def _pair_forces_chunked(
             for i in range(n):
                 buf[c, k, i] = 0.0
         h, m = _pair_forces(
-            x, y, ux, uy, half, ileff, pi[a:b], pj[a:b], b - a, Lx, Ly, d0, E, zeta, buf[c, 0],
-            buf[c, 1], buf[c, 2], buf[c, 3], want_lam,
+            x, y, ux, uy, half, ileff, pi[a:b], pj[a:b], b - a, Lx, Ly, d0, E, line, zeta,
+            buf[c, 0], buf[c, 1], buf[c, 2], buf[c, 3], want_lam,
         )  # fmt: skip
         hm[c] = h
         ncs[c] = m
@@ -383,7 +397,9 @@ def _pair_forces_chunked(
 
 
 @numba.njit(cache=True, parallel=True)
-def _evaluate(S, pi, pj, npairs, Lx, Ly, d0, E, zeta, want_lam, act, n_act, idle, n_idle, buf):
+def _evaluate(
+    S, pi, pj, npairs, Lx, Ly, d0, E, line, zeta, want_lam, act, n_act, idle, n_idle, buf
+):
     """Velocities at the positions in the work array into rows FX, FY, TAU (and the stiffness
     bound into LAM); held cells get zeros. Returns ``(max overlap, contacts, max Λ)``."""
     fx = S[_FX]
@@ -399,12 +415,12 @@ def _evaluate(S, pi, pj, npairs, Lx, Ly, d0, E, zeta, want_lam, act, n_act, idle
     if buf.shape[0] > 1:
         hmax, nc = _pair_forces_chunked(
             S[_WX], S[_WY], S[_UX], S[_UY], S[_HALF], S[_ILEFF], pi, pj, npairs, Lx, Ly, d0, E,
-            zeta, fx, fy, tau, lam, want_lam, buf,
+            line, zeta, fx, fy, tau, lam, want_lam, buf,
         )  # fmt: skip
     else:
         hmax, nc = _pair_forces(
             S[_WX], S[_WY], S[_UX], S[_UY], S[_HALF], S[_ILEFF], pi, pj, npairs, Lx, Ly, d0, E,
-            zeta, fx, fy, tau, lam, want_lam,
+            line, zeta, fx, fy, tau, lam, want_lam,
         )  # fmt: skip
     izeta = 1.0 / zeta
     for q in range(n_idle):
@@ -513,7 +529,7 @@ def _moving(held, act, idle):
 
 @numba.njit(cache=True, parallel=True)
 def _relax_kernel(
-    x, y, theta, length, held, n, Lx, Ly, d0, E, zeta, tol, max_move, skin, t_span, max_steps,
+    x, y, theta, length, held, n, Lx, Ly, d0, E, line, zeta, tol, max_move, skin, t_span, max_steps,
     dt0, nchunk, chat,
 ):  # fmt: skip
     """Integrate the overdamped mechanics of cells ``0..n-1`` in place (module docstring).
@@ -563,7 +579,7 @@ def _relax_kernel(
     act = np.empty(n, dtype=np.int64)
     idle = np.empty(n, dtype=np.int64)
     n_act, n_idle = _moving(S[_HELD], act, idle)
-    hmax, nc, rho = _evaluate(S, pi, pj, npairs, Lx, Ly, d0, E, zeta, True, act, n_act, idle,
+    hmax, nc, rho = _evaluate(S, pi, pj, npairs, Lx, Ly, d0, E, line, zeta, True, act, n_act, idle,
                               n_idle, buf)  # fmt: skip
     n_evals = 1
     for i in range(n):
@@ -677,7 +693,7 @@ def _relax_kernel(
             ok = False
         j = 2
         while ok and j <= s:
-            _evaluate(S, pi, pj, npairs, Lx, Ly, d0, E, zeta, False, act, n_act, idle, n_idle,
+            _evaluate(S, pi, pj, npairs, Lx, Ly, d0, E, line, zeta, False, act, n_act, idle, n_idle,
                       buf)  # fmt: skip
             n_evals += 1
             mu = coef[0, j]
@@ -725,7 +741,7 @@ def _relax_kernel(
                 h = dt
             continue
         # ---- F(Y_s) (with the stiffness bound) and the error estimate
-        hs, ncs, rhos = _evaluate(S, pi, pj, npairs, Lx, Ly, d0, E, zeta, True, act, n_act,
+        hs, ncs, rhos = _evaluate(S, pi, pj, npairs, Lx, Ly, d0, E, line, zeta, True, act, n_act,
                                   idle, n_idle, buf)  # fmt: skip
         n_evals += 1
         n_steps += 1
@@ -876,7 +892,7 @@ def relax(
     state : CellState
         Cells; donated (updated in place and returned).
     params : CellParams
-        Uses ``d0, E, zeta, tolerance, max_move, skin``.
+        Uses ``d0, E, line_contact, zeta, tolerance, max_move, skin``.
     box : Box
         Periodic box; needs ``min(Lx, Y) >= 2 (max l + d0)`` so that the minimum image is the
         only image in contact.
@@ -930,7 +946,8 @@ def relax(
     try:
         out = _relax_kernel(
             state._x, state._y, state._theta, state._length, hold, n, box.Lx, box.Ly,
-            params.d0, params.E, params.zeta, params.tolerance, params.max_move, skin,
+            params.d0, params.E, params.line_contact, params.zeta, params.tolerance,
+            params.max_move, skin,
             float(t_span), ms, _check_dt0(dt0), nchunk, chat,
         )  # fmt: skip
     finally:
@@ -1016,8 +1033,9 @@ def _velocities_ref(st, params, box, held):
     i, j = brute_force_pairs(x, y, box, float(ln.max()) + d0)
     keep = ~(held[i] & held[j])
     i, j = i[keep], j[keep]
-    fx, fy, tau = contact_forces_reference(x, y, th, ln, i, j, box, d0, E)
-    lam = contact_stiffness_reference(x, y, th, ln, i, j, box, d0, E, params.zeta)
+    lc = params.line_contact
+    fx, fy, tau = contact_forces_reference(x, y, th, ln, i, j, box, d0, E, lc)
+    lam = contact_stiffness_reference(x, y, th, ln, i, j, box, d0, E, params.zeta, lc)
     from .geometry import segment_closest_reference
 
     r = segment_closest_reference(

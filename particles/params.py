@@ -48,6 +48,12 @@ class CellParams:
         Cap on the step: no cell centre, and no cap tip by rotation, moves more than
         ``max_move d0`` at the velocities of the start of a step (fraction of d0). Accuracy is
         set by ``tolerance``; the cap only keeps a step from jumping far into new contacts.
+    line_contact : float
+        Width W (in |sin Δθ| of a pair) of the line contact of nearly parallel rods
+        (:mod:`particles.geometry`): a contact acts at the load centroid of the overlap of the
+        two rods' projections while ``|sin Δθ| <= W/3``, blends smoothly into the closest points
+        up to ``W`` and is the closest-point contact beyond. ``0`` (default) is the paper's
+        closest-point contact everywhere. In ``[0, 1]``.
     skin : float
         Verlet skin (µm): a pair is kept in the contact list while its segment distance is below
         ``d0 + skin``; the list is rebuilt when cells have moved enough to invalidate it.
@@ -62,6 +68,7 @@ class CellParams:
     kick: float = 0.1
     tolerance: float = 2.5e-4
     max_move: float = 0.1
+    line_contact: float = 0.0
     skin: float = 0.3
 
     def __post_init__(self) -> None:
@@ -92,6 +99,8 @@ class CellParams:
             )
         if not 0 < self.max_move <= 0.5:
             raise ValueError(f"max_move must be in (0, 0.5] (fraction of d0), got {self.max_move}")
+        if not 0 <= self.line_contact <= 1:
+            raise ValueError(f"line_contact must be in [0, 1] (|sin Δθ|), got {self.line_contact}")
         if self.skin < 0:
             raise ValueError(f"skin must be >= 0, got {self.skin}")
 

@@ -98,7 +98,7 @@ L_MAX_DEFAULT = AgentGrowth.params["l_max"].default
 
 #: the ``effects.mechanics`` keys that are `particles.CellParams` fields of the same name (the
 #: scene schema fills in their defaults; without the effect CellParams' own defaults hold)
-MECHANICS_KEYS = ("E", "zeta", "tolerance", "max_move")
+MECHANICS_KEYS = ("E", "zeta", "tolerance", "max_move", "line_contact")
 
 
 def inoculum(scene: Scene, rng: np.random.Generator) -> particles.CellState:

@@ -184,6 +184,13 @@ class Mechanics(Effect):
             bound="positive",
             doc="cap on a cell's move per step at its start velocity, fraction of d0",
         ),
+        "line_contact": Param(
+            "float",
+            default=0.0,
+            bound="nonnegative",
+            doc="|sin Δθ| below which nearly parallel rods push at the centroid of their line "
+            "contact (0: the paper's closest points)",
+        ),
     }
 
     def contribute(self, spec: Any) -> None:

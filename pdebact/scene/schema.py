@@ -787,6 +787,8 @@ def _check_agents(
         raise SceneError("effects.mechanics.tolerance", "must be at most 0.1 (a fraction of d0)")
     if mech.get("max_move", 0.0) > 0.5:
         raise SceneError("effects.mechanics.max_move", "must be at most 0.5 (a fraction of d0)")
+    if mech.get("line_contact", 0.0) > 1.0:
+        raise SceneError("effects.mechanics.line_contact", "must be at most 1 (a |sin Δθ|)")
     l_max = effects.get("growth", {}).get("l_max", _effects.AgentGrowth.params["l_max"].default)
     if "growth" in effects and l_max <= d0:
         raise SceneError("effects.growth.l_max", f"must exceed the cell diameter initial.d0 = {d0}")

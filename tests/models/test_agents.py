@@ -143,6 +143,8 @@ def test_bin_front_heights():
         ({"effects.mechanics.max_move": 0.6}, "effects.mechanics.max_move"),
         ({"effects.mechanics.tolerance": 0.2}, "effects.mechanics.tolerance"),
         ({"effects.mechanics.tolerance": 0.0}, "effects.mechanics.tolerance"),
+        ({"effects.mechanics.line_contact": 1.5}, "effects.mechanics.line_contact"),
+        ({"effects.mechanics.line_contact": -0.1}, "effects.mechanics.line_contact"),
         # keys of the explicit Euler mechanics with resting cells, which are gone
         ({"effects.mechanics.safety": 1.0}, "effects.mechanics.safety"),
         ({"effects.mechanics.rest_lag": 0.01}, "effects.mechanics.rest_lag"),

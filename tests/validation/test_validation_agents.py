@@ -133,4 +133,19 @@ def test_mechanics_call_timer_reads_a_run(tmp_path, capsys):
     assert rows[0]["evals"] < rows[1]["evals"] and rows[1]["max_dr"] == 0.0
     assert all(r["ms"] > 0 and r["n_cells"] > 0 for r in rows)
     mechanics_call.main([str(tmp_path / "run"), "--tolerance", "1e-3", "--repeat", "1"])
-    assert capsys.readouterr().out.splitlines()[-1].startswith("0.001 | ")
+    assert capsys.readouterr().out.splitlines()[-1].startswith("0.001 | 0 | ")
+    # each line-contact width against its own tightest tolerance
+    rows = mechanics_call.measure(tmp_path / "run", tolerances=(1e-3, 1e-5), repeat=1,
+                                  line_contacts=(0.0, 0.3))  # fmt: skip
+    assert [(r["line_contact"], r["tolerance"]) for r in rows] == [
+        (0.0, 1e-3), (0.0, 1e-5), (0.3, 1e-3), (0.3, 1e-5)]  # fmt: skip
+    assert rows[1]["max_dr"] == 0.0 and rows[3]["max_dr"] == 0.0 and rows[2]["max_dr"] > 0
+    # the error estimate of one uncapped step falls with the step, by at least its first order
+    err = mechanics_call.step_error(tmp_path / "run", (1e-4, 1e-5), (0.0, 0.3))
+    assert [(r["line_contact"], r["dt"]) for r in err] == [
+        (0.0, 1e-4), (0.0, 1e-5), (0.3, 1e-4), (0.3, 1e-5)]  # fmt: skip
+    for a, b in (err[:2], err[2:]):
+        assert 0 < b["rms"] <= 0.1 * a["rms"] * (1 + 1e-9)
+        assert all(0 < v <= 1 for v in a["top_share"]) and a["rms_rotation"] <= a["rms"]
+    mechanics_call.main([str(tmp_path / "run"), "--step-error", "1e-4", "--line-contact", "0.3"])
+    assert capsys.readouterr().out.splitlines()[-1].startswith("0.3 | 0.0001 | ")
