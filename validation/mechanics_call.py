@@ -9,9 +9,16 @@ checkpoint carries, if it has them, as versions that carried caps between calls 
 tolerance (median of ``K`` repeats, the calls interleaved). With ``--compare DIR``, where
 ``DIR/particles`` is another version of the package (e.g. an older checkout), that version's
 ``relax`` with its default parameters is timed in the same loop, interleaved, and the rows give
-the ratios. Each row: the tolerance, the force evaluations, the steps (accepted and rejected),
+the ratios. ``--line-contact W ...`` repeats every tolerance with ``CellParams.line_contact = W``
+(the line contact of nearly parallel rods; 0 is the closest-point contact), interleaved too.
+Each row: the tolerance, the width, the force evaluations, the steps (accepted and rejected),
 the wall time (ms), and the largest distance (µm) of a cell from the result of the tightest
 tolerance.
+
+``--step-error DT ...`` instead prints what the error control sees: the embedded error estimate
+of one RKC2 step of each length DT (h) from the checkpoint's colony, no cell capped (numpy,
+:func:`step_error`), per width: its RMS over the cells against ``tolerance d0``, the share of
+the sum of squares from the worst 0.1%, 1% and 10% of the cells, and the median cell's error.
 
 Checkpoints written before the error-controlled mechanics load too: the scene keys they carry
 that no longer exist (``max_move`` values, ``safety``, ``rest_lag``, ``rest_speed``) are dropped.
@@ -65,11 +72,13 @@ def _old_relax(path: str | Path):
 
 
 def measure(run_dir, tolerances=TOLERANCES, repeat: int = 5, compare=None,
-            carry_chatter: bool = False) -> list[dict]:  # fmt: skip
-    """Time one mechanics call of the saved colony per tolerance (and of ``compare``).
+            carry_chatter: bool = False, line_contacts=None) -> list[dict]:  # fmt: skip
+    """Time one mechanics call of the saved colony per tolerance and line-contact width (and of
+    ``compare``).
 
-    Returns one row per tolerance (and a row ``tolerance = None`` for ``compare``): ``n_cells,
-    evals, steps, ms, max_dr`` (max_dr against the last tolerance, µm).
+    Returns one row per tolerance and width (and a row ``tolerance = None`` for ``compare``):
+    ``line_contact, n_cells, evals, steps, ms, max_dr`` (max_dr against the last tolerance of the
+    same width, µm; the compared row against the last row of the first width).
     """
     model = load_run(run_dir)
     dt = model.scene.dt
@@ -82,10 +91,11 @@ def measure(run_dir, tolerances=TOLERANCES, repeat: int = 5, compare=None,
         if "mech_chatter" in saved.files:
             chatter = particles.chatter_after_division(saved["mech_chatter"], ids, cells)
     box = model.box
+    widths = [model.params.line_contact] if line_contacts is None else list(line_contacts)
     runs = [(tol, particles.relax, particles.CellParams(**{
         **{f: getattr(model.params, f) for f in model.params.__dataclass_fields__},
-        "tolerance": float(tol)}), box, {"dt0": model._mech_dt or None})
-        for tol in tolerances]  # fmt: skip
+        "tolerance": float(tol), "line_contact": float(w)}), box, {"dt0": model._mech_dt or None})
+        for w in widths for tol in tolerances]  # fmt: skip
     if compare is not None:
         old = _old_relax(compare)
         p = model.params
@@ -105,16 +115,67 @@ def measure(run_dir, tolerances=TOLERANCES, repeat: int = 5, compare=None,
             st, info = fn(st, p, b, dt, **kw)
             walls[k].append(time.perf_counter() - t0)
             results[k] = (st, info)
-    ref = results[len(tolerances) - 1][0]
+    nt = len(tolerances)
     rows = []
-    for k, (tol, *_rest) in enumerate(runs):
+    for k, (tol, _fn, p, *_rest) in enumerate(runs):
         st, info = results[k]
+        ref = results[(k // nt) * nt + nt - 1 if tol is not None else nt - 1][0]
         dx, dy = box.min_image(st.x - ref.x, st.y - ref.y)
         rows.append({
-            "tolerance": tol, "n_cells": int(cells.n),
+            "tolerance": tol, "line_contact": p.line_contact if tol is not None else 0.0,
+            "n_cells": int(cells.n),
             "evals": int(getattr(info, "n_evals", info.n_steps)), "steps": int(info.n_steps),
             "ms": 1e3 * float(np.median(walls[k])), "max_dr": float(np.hypot(dx, dy).max()),
         })  # fmt: skip
+    return rows
+
+
+def step_error(run_dir, dts, line_contacts=(0.0,)) -> list[dict]:
+    """Embedded error estimate of one uncapped RKC2 step of each length in ``dts`` (h) from the
+    colony of a saved run, per line-contact width (numpy, the stages of `particles.motion`).
+
+    Each cell's error is ``|e_r| + (l/2 + r0)|e_θ|`` (µm), as the step control measures it.
+    Returns rows ``line_contact, dt, stages, rms, rms_rotation, top_share (0.1%, 1%, 10%),
+    median``.
+    """
+    from particles.forces import contact_forces, contact_stiffness
+    from particles.motion import rkc_coefficients, rkc_stages, velocities
+    from particles.neighbours import cell_list_pairs
+
+    model = load_run(run_dir)
+    box, p, c = model.box, model.params, model.cells
+    x0, y0, th0, ln = c.x.copy(), c.y.copy(), c.theta.copy(), c.length.copy()
+    i, j = cell_list_pairs(x0, y0, box, float(ln.max()) + p.d0 + p.skin)
+    tip = 0.5 * ln + p.r0
+    rows = []
+    for w in line_contacts:
+
+        def vel(d, w=w):
+            x, y = box.wrap(x0 + d[0], y0 + d[1])
+            fx, fy, tau = contact_forces(x, y, th0 + d[2], ln, i, j, box, p.d0, p.E, w)
+            return np.stack(velocities(fx, fy, tau, ln, p))
+
+        rho = contact_stiffness(x0, y0, th0, ln, i, j, box, p.d0, p.E, p.zeta, w).max()
+        f0 = vel(np.zeros((3, ln.size)))
+        for dt in dts:
+            s = rkc_stages(dt, rho)
+            co = rkc_coefficients(s)
+            d2, d1 = np.zeros_like(f0), co[2, 1] * dt * f0
+            for k in range(2, s + 1):
+                f = vel(d1) - co[3, k] * f0
+                d2, d1 = d1, co[0, k] * d1 + co[1, k] * d2 + co[2, k] * dt * f
+            e = -0.8 * d1 + 0.4 * dt * (f0 + vel(d1))
+            rot = tip * np.abs(e[2])
+            ei = np.hypot(e[0], e[1]) + rot
+            sq = np.sort(ei**2)[::-1]
+            cum = np.cumsum(sq) / sq.sum()
+            n = ei.size
+            rows.append({
+                "line_contact": float(w), "dt": float(dt), "stages": int(s),
+                "rms": float(np.sqrt(sq.mean())), "rms_rotation": float(np.sqrt((rot**2).mean())),
+                "top_share": tuple(float(cum[max(0, n * q // 1000 - 1)]) for q in (1, 10, 100)),
+                "median": float(np.median(ei)),
+            })  # fmt: skip
     return rows
 
 
@@ -130,17 +191,36 @@ def main(argv: list[str] | None = None) -> None:
     p.add_argument("--compare", help="folder holding another version of the package particles")
     p.add_argument("--carry-chatter", action="store_true",
                    help="start from the chatter caps the checkpoint carries (if any)")  # fmt: skip
+    p.add_argument("--line-contact", type=float, nargs="*", default=None,
+                   help="line-contact widths to time (default: the run's)")  # fmt: skip
+    p.add_argument("--step-error", type=float, nargs="*", default=None, metavar="DT",
+                   help="the error estimate of one uncapped step of each length (h)")  # fmt: skip
     args = p.parse_args(argv)
-    rows = measure(args.run_dir, args.tolerance, args.repeat, args.compare, args.carry_chatter)
+    if args.step_error:
+        prm = load_run(args.run_dir).params
+        print(
+            f"line contact | dt (h) | stages | rms error (µm; tolerance d0 = "
+            f"{prm.tolerance * prm.d0:g}) | of it by "
+            "rotation | share of worst 0.1%, 1%, 10% | median cell"
+        )
+        for r in step_error(args.run_dir, args.step_error, args.line_contact or (0.0,)):
+            top = ", ".join(f"{v:.2f}" for v in r["top_share"])
+            print(f"{r['line_contact']:g} | {r['dt']:g} | {r['stages']} | {r['rms']:.2e} | "
+                  f"{r['rms_rotation']:.2e} | {top} | {r['median']:.1e}")  # fmt: skip
+        return
+    rows = measure(args.run_dir, args.tolerance, args.repeat, args.compare, args.carry_chatter,
+                   args.line_contact)  # fmt: skip
     base = rows[-1] if args.compare else None
-    print("tolerance | cells | force evaluations | steps | ms | max |dr| vs tightest (µm)"
+    print("tolerance | line contact | cells | force evaluations | steps | ms | "
+          "max |dr| vs tightest (µm)"
           + (" | evals, ms vs compared" if base else ""))  # fmt: skip
     for r in rows:
         tol = "compared" if r["tolerance"] is None else f"{r['tolerance']:g}"
         extra = ""
         if base:
             extra = f" | {r['evals'] / base['evals']:.3f}, {r['ms'] / base['ms']:.3f}"
-        print(f"{tol} | {r['n_cells']} | {r['evals']} | {r['steps']} | {r['ms']:.1f} | "
+        print(f"{tol} | {r['line_contact']:g} | {r['n_cells']} | {r['evals']} | {r['steps']} | "
+              f"{r['ms']:.1f} | "
               f"{r['max_dr']:.2e}{extra}")  # fmt: skip
 
 
