@@ -215,6 +215,22 @@ def fit(rows: list[dict]) -> dict[str, float]:
                                [r["speed_se"] for r in rows])  # fmt: skip
 
 
+#: a fit whose χ² (residuals in units of the seeds' standard errors) is this improbable or less
+#: is rejected: the law does not describe the points, and its C* and α are not shown
+FIT_P_MIN = 1e-3
+
+
+def fit_rejected(f: dict[str, float]) -> bool:
+    """Whether the law is rejected by its own χ²: probability of a χ² at least as large, with
+    ``points − 2`` degrees of freedom, below `FIT_P_MIN` (no fit at all counts as rejected)."""
+    from scipy.stats import chi2
+
+    if not math.isfinite(f["cstar"]):
+        return True
+    dof = max(int(f["points"]) - 2, 1)
+    return bool(chi2.sf(f["reduced_chi2"] * dof, dof) < FIT_P_MIN)
+
+
 def curves(data: Path = DATA) -> dict[float, dict[str, np.ndarray]]:
     """Per C0, the ensemble mean and SE of σ_f(t), V(t) = (1/(2 L_x)) dA_C/dt (centred
     differences of the samples) and n_cells(t), on the samples common to every member."""
@@ -322,7 +338,7 @@ def plot(rows: list[dict], data: Path, figures: Path) -> None:
         a.errorbar(c0, m, yerr=se, fmt="o", capsize=2, label="measured")
         a.set(xlabel="C0", title=name)
     f = fit(rows)
-    if math.isfinite(f["cstar"]):
+    if not fit_rejected(f):
         cc = np.linspace(f["cstar"] * 1.0001, c0.max(), 200)
         ax[3].plot(cc, vstar_law(cc, f["alpha"], f["cstar"]) / (LY_PAPER * K_DIV), "k-", lw=0.9,
                    label=f"fit above C*: C* = {f['cstar']:.3g} ± {f['cstar_se']:.2g}")  # fmt: skip
@@ -366,9 +382,11 @@ def markdown(data: Path = DATA) -> str:
             f"{plus_minus(r['cell_density'], r['cell_density_se'])} |"
         )
     f = fit(rows)
-    out += ["", f"Fit above C*: C* = {plus_minus(f['cstar'], f['cstar_se'])}, "
+    line = (f"C* = {plus_minus(f['cstar'], f['cstar_se'])}, "
             f"α = {plus_minus(f['alpha'], f['alpha_se'])} µm/h from {f['points']} points "
-            f"(largest residual {f['max_residual']:.2g} µm/h)."]  # fmt: skip
+            f"(largest residual {f['max_residual']:.2g} µm/h, reduced χ² {f['reduced_chi2']:.3g})")
+    out += ["", f"Fit above C*: {line}." if not fit_rejected(f) else
+            f"Fit above C* rejected by its χ² (p < {FIT_P_MIN:g}): {line}."]  # fmt: skip
     return "\n".join(out)
 
 

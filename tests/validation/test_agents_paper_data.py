@@ -116,3 +116,21 @@ def test_collect_holds_a_c0_in_pending_until_it_has_min_seeds(tmp_path):
     assert agents_paper.collect(runs, data) == 3
     assert not any((data / "pending").iterdir())
     assert {p.stem for p in data.glob("C0=100_e*.csv")} == {"C0=100_e00", "C0=100_e01"}
+
+
+def test_a_fit_is_rejected_by_its_chi2_only_when_the_law_misses_the_points():
+    """Speeds on the law V = α(1 − C*/C0)^{3/4} within their SE give a fit that stands; the
+    committed speeds (C0 = 10, 50, 100: a twelve-fold jump the law cannot follow) do not."""
+    from validation.agents_cstar import vstar_law
+
+    C0 = np.array([200.0, 250.0, 300.0, 400.0])
+    se = np.full(C0.size, 0.05)
+    rng = np.random.default_rng(5)
+    V = vstar_law(C0, 5.0, 150.0) + rng.normal(0.0, 1.0, C0.size) * se
+    rows = [{"C0": c, "speed": v, "speed_se": s} for c, v, s in zip(C0, V, se, strict=True)]
+    good = agents_paper.fit(rows)
+    assert good["cstar"] == pytest.approx(150.0, rel=0.2) and not agents_paper.fit_rejected(good)
+    committed = agents_paper.fit(agents_paper.table())
+    if committed["points"] >= 3 and committed["C0_min"] < 200:
+        assert agents_paper.fit_rejected(committed)
+    assert agents_paper.fit_rejected({**good, "cstar": math.nan})
