@@ -382,9 +382,11 @@ def markdown(data: Path = DATA) -> str:
             f"{plus_minus(r['cell_density'], r['cell_density_se'])} |"
         )
     f = fit(rows)
-    line = (f"C* = {plus_minus(f['cstar'], f['cstar_se'])}, "
-            f"α = {plus_minus(f['alpha'], f['alpha_se'])} µm/h from {f['points']} points "
-            f"(largest residual {f['max_residual']:.2g} µm/h, reduced χ² {f['reduced_chi2']:.3g})")
+    line = (
+        f"C* = {plus_minus(f['cstar'], f['cstar_se'])}, "
+        f"α = {plus_minus(f['alpha'], f['alpha_se'])} µm/h from {f['points']} points "
+        f"(largest residual {f['max_residual']:.2g} µm/h, reduced χ² {f['reduced_chi2']:.3g})"
+    )
     out += ["", f"Fit above C*: {line}." if not fit_rejected(f) else
             f"Fit above C* rejected by its χ² (p < {FIT_P_MIN:g}): {line}."]  # fmt: skip
     return "\n".join(out)
