@@ -137,6 +137,7 @@ __all__ = [
     "relax",
     "relax_reference",
     "rkc_coefficients",
+    "rkc_error_estimate",
     "rkc_stages",
     "velocities",
 ]
@@ -1026,6 +1027,13 @@ def _check_dt0(dt0) -> float:
 # ---------------------------------------------------------------------------- numpy reference
 
 
+def rkc_error_estimate(dt: float, f0: np.ndarray, fs: np.ndarray, ds: np.ndarray) -> np.ndarray:
+    """Embedded error estimate of an RKC2 step (module docstring), numpy:
+    ``e = (2/5) dt (F_0 + F(Y_s)) - (4/5) D_s`` with ``D_s = Y_s - Y_0`` the step's displacement
+    and ``F`` the velocities at its start and end (the kernel computes the same per cell)."""
+    return 0.4 * dt * (f0 + fs) - 0.8 * ds
+
+
 def _velocities_ref(st, params, box, held):
     """Velocities (held cells: 0), max overlap, contacts and max Λ of the moving cells."""
     x, y, th, ln = st.x, st.y, st.theta, st.length
@@ -1167,7 +1175,7 @@ def relax_reference(
         s_most = max(s_most, s)
         flip |= fs[2] * f0[2] < 0
         flipv |= fs[0] * f0[0] + fs[1] * f0[1] < 0
-        est = 0.4 * dt * (f0 + fs) - 0.8 * d1
+        est = rkc_error_estimate(dt, f0, fs, d1)
         er = np.hypot(est[0], est[1])
         er = np.where(capv < 0, np.where(flipv, np.minimum(er, excv), er), 0.0)
         ew = tip * np.abs(est[2])

@@ -152,16 +152,17 @@ def run_members(job: Callable, todo: Sequence[tuple], workers: int, where: Path)
                   flush=True)  # fmt: skip
 
 
-def collect_members(runs: Path, data: Path, pattern: str) -> int:
+def collect_members(runs: Path, data: Path, pattern: str, extra: Sequence[str] = ()) -> int:
     """Copy ``observables.csv`` and ``run.json`` of each finished member folder matching
-    ``pattern`` under ``runs`` into ``data`` as ``NAME.csv``, ``NAME.json``: the committed data
-    that the study's analysis reads."""
+    ``pattern`` under ``runs`` into ``data`` as ``NAME.csv``, ``NAME.json`` (and each file of
+    ``extra``, e.g. ``scene.toml``, as ``NAME`` + its suffix): the committed data that the
+    study's analysis reads."""
     data.mkdir(parents=True, exist_ok=True)
     n = 0
     for d in sorted(runs.glob(pattern)):
         if (d / "run.json").is_file():
-            shutil.copyfile(d / "observables.csv", data / f"{d.name}.csv")
-            shutil.copyfile(d / "run.json", data / f"{d.name}.json")
+            for f in ("observables.csv", "run.json", *extra):
+                shutil.copyfile(d / f, data / f"{d.name}{Path(f).suffix}")
             n += 1
     return n
 

@@ -33,7 +33,6 @@ Run (one member is 1–4 min of one core at the default tolerance, ≈ 10 min fo
 from __future__ import annotations
 
 import json
-import shutil
 import sys
 from pathlib import Path
 
@@ -99,12 +98,8 @@ def run_all(runs: Path, workers: int) -> None:
 
 
 def collect(runs: Path, data: Path = DATA) -> int:
-    """`collect_members`, and each finished member's ``scene.toml`` as ``NAME.toml``."""
-    n = collect_members(runs, data, "*_s*")
-    for d in sorted(runs.glob("*_s*")):
-        if (d / "run.json").is_file():
-            shutil.copyfile(d / "scene.toml", data / f"{d.name}.toml")
-    return n
+    """`collect_members` with each member's ``scene.toml`` (as ``NAME.toml``)."""
+    return collect_members(runs, data, "*_s*", extra=("scene.toml",))
 
 
 def member_row(csv_path: Path) -> dict:

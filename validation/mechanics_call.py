@@ -139,7 +139,7 @@ def step_error(run_dir, dts, line_contacts=(0.0,)) -> list[dict]:
     median``.
     """
     from particles.forces import contact_forces, contact_stiffness
-    from particles.motion import rkc_coefficients, rkc_stages, velocities
+    from particles.motion import rkc_coefficients, rkc_error_estimate, rkc_stages, velocities
     from particles.neighbours import cell_list_pairs
 
     model = load_run(run_dir)
@@ -164,7 +164,7 @@ def step_error(run_dir, dts, line_contacts=(0.0,)) -> list[dict]:
             for k in range(2, s + 1):
                 f = vel(d1) - co[3, k] * f0
                 d2, d1 = d1, co[0, k] * d1 + co[1, k] * d2 + co[2, k] * dt * f
-            e = -0.8 * d1 + 0.4 * dt * (f0 + vel(d1))
+            e = rkc_error_estimate(dt, f0, vel(d1), d1)
             rot = tip * np.abs(e[2])
             ei = np.hypot(e[0], e[1]) + rot
             sq = np.sort(ei**2)[::-1]
